@@ -1,0 +1,279 @@
+r"""The transported object, its grasps, the grasp map and the load distribution (DESIGN §4).
+
+The object frame O is at the object's mass centre. Its pose is ``X_o = (x, y, z, β)`` for the
+paper's 4-DoF task (roll and pitch held at zero by an ideal constraint, β the yaw) or
+``(x, y, z, R_WO row by row)`` (12 numbers) for the 6-DoF task. The object velocity ``V_o`` is
+world-aligned: ``(ẋ, ẏ, ż, β̇)`` or ``(v; ω)``.
+
+Each grasp i transmits the wrench ``f_i`` that robot i applies to the object, world-aligned at the
+grasp point: ``(f_x, f_y, f_z, m_z)`` for the 4-DoF task (a passive roll/pitch wrist), ``(f; m)``
+for the 6-DoF task. With ``r_i = R_WO p_i`` the world-aligned vector from the mass centre to
+grasp i::
+
+    F_o = Σ_i W_i f_i,     W_i(6-D) = [[I, 0], [S(r_i), I]],    W_i(4-D) = S4 W_i(6-D) S4^T
+
+and ``W_i^T V_o`` is the grasp point's task velocity. Internal wrenches are the null space of
+``W = [W_1 ... W_N]`` (dimension ``k N - k``, k the task dimension). Desired grasp wrenches are
+``f_d = W⁺ F*_o + f_int`` (paper eq. 8) with a weighted right inverse W⁺; the internal part of a
+set of wrenches f is ``f - W⁺ W f`` with the unweighted (equal-sharing) inverse.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import null_space
+
+from comanip.errors import ConfigError, DimensionError, ModelError
+from comanip.rigid_body import RigidBodyInertia
+from comanip.spatial import rot_z, skew
+
+__all__ = [
+    "Grasp",
+    "Payload",
+    "brahmi2013_payload",
+    "grasp_map",
+    "grasp_map_blocks",
+    "grasp_poses",
+    "grasp_velocities",
+    "grasp_velocity_drift",
+    "internal_part",
+    "internal_wrench_basis",
+    "load_distribution",
+    "object_rotation",
+]
+
+FloatArray = NDArray[np.float64]
+
+_S4 = np.zeros((4, 6))
+_S4[0, 0] = _S4[1, 1] = _S4[2, 2] = _S4[3, 5] = 1.0
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """Where and how a robot holds the object.
+
+    Parameters
+    ----------
+    position : array_like, shape (3,)
+        Grasp point in the object frame O, m.
+    rotation : array_like, shape (3, 3)
+        Orientation of the robot's grasp frame relative to O when grasped. In the 4-DoF task only
+        its yaw matters (roll/pitch are free at the wrist).
+    """
+
+    position: FloatArray
+    rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+
+    def __post_init__(self) -> None:
+        p = np.array(self.position, dtype=float)
+        R = np.array(self.rotation, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ModelError(f"grasp position must be 3 finite numbers, got {p.tolist()}")
+        if R.shape != (3, 3) or float(np.max(np.abs(R.T @ R - np.eye(3)))) > 1e-9:
+            raise ModelError("grasp rotation must be a 3×3 rotation matrix")
+        p.setflags(write=False)
+        R.setflags(write=False)
+        object.__setattr__(self, "position", p)
+        object.__setattr__(self, "rotation", R)
+
+    @staticmethod
+    def at(position: ArrayLike, yaw: float = 0.0) -> Grasp:
+        """A grasp at ``position`` whose grasp frame is rotated by ``yaw`` about O's z axis."""
+        return Grasp(np.asarray(position, dtype=float), rot_z(yaw))
+
+    @property
+    def yaw(self) -> float:
+        """Yaw of the grasp frame relative to O."""
+        return float(np.arctan2(self.rotation[1, 0], self.rotation[0, 0]))
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid object held at ``len(grasps)`` grasps.
+
+    Parameters
+    ----------
+    inertia : RigidBodyInertia
+        True inertia in O (its mass centre must be O's origin).
+    grasps : tuple of Grasp
+        One per robot, in robot order.
+    task_dim : int
+        4 (the paper's x, y, z, yaw) or 6.
+    """
+
+    inertia: RigidBodyInertia
+    grasps: tuple[Grasp, ...]
+    task_dim: int = 4
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "grasps", tuple(self.grasps))
+        if self.task_dim not in (4, 6):
+            raise ModelError(f"payload.task_dim must be 4 or 6, got {self.task_dim}")
+        if len(self.grasps) == 0:
+            raise ModelError("payload.grasps must hold at least one grasp")
+        com = self.inertia.com
+        if float(np.max(np.abs(com))) > 1e-12:
+            raise ModelError(
+                f"payload.inertia.com must be (0, 0, 0): frame O is at the mass centre, "
+                f"got {com.tolist()}"
+            )
+
+    @property
+    def n_grasps(self) -> int:
+        """Number of grasps N."""
+        return len(self.grasps)
+
+    @property
+    def pose_size(self) -> int:
+        """Length of a pose vector X_o: 4 or 12."""
+        return 4 if self.task_dim == 4 else 12
+
+    def with_grasps(self, grasps: tuple[Grasp, ...]) -> Payload:
+        """The same object held at other grasps."""
+        return Payload(self.inertia, grasps, self.task_dim)
+
+
+def brahmi2013_payload() -> Payload:
+    """The object of the paper's simulation (DESIGN §4): 1 kg, I = diag(1, 1, 1), grasped at
+    (∓0.5, 0, 0) by robots whose tips point along +x (robot 1) and -x (robot 2) of O."""
+    return Payload(
+        RigidBodyInertia(1.0, np.zeros(3), np.eye(3)),
+        (Grasp.at([-0.5, 0.0, 0.0], 0.0), Grasp.at([0.5, 0.0, 0.0], np.pi)),
+        task_dim=4,
+    )
+
+
+def _pose(payload: Payload, pose: ArrayLike) -> FloatArray:
+    X = np.asarray(pose, dtype=float)
+    if X.shape != (payload.pose_size,):
+        raise DimensionError(
+            f"object pose must have shape ({payload.pose_size},) for task_dim "
+            f"{payload.task_dim}, got {X.shape}"
+        )
+    return X
+
+
+def object_rotation(payload: Payload, pose: ArrayLike) -> FloatArray:
+    """R_WO of the object at ``pose``."""
+    X = _pose(payload, pose)
+    if payload.task_dim == 4:
+        return rot_z(float(X[3]))
+    return X[3:].reshape(3, 3).copy()
+
+
+def _lever_arms(payload: Payload, pose: ArrayLike) -> FloatArray:
+    """World-aligned vectors r_i from the mass centre to each grasp point, shape (N, 3)."""
+    R = object_rotation(payload, pose)
+    return np.array([R @ g.position for g in payload.grasps])
+
+
+def grasp_map_blocks(payload: Payload, pose: ArrayLike) -> FloatArray:
+    """The blocks W_i of the grasp map, shape (N, k, k) with k the task dimension."""
+    r = _lever_arms(payload, pose)
+    N = payload.n_grasps
+    W6 = np.zeros((N, 6, 6))
+    W6[:, :3, :3] = np.eye(3)
+    W6[:, 3:, 3:] = np.eye(3)
+    W6[:, 3:, :3] = skew(r)
+    if payload.task_dim == 6:
+        return W6
+    return np.asarray(_S4 @ W6 @ _S4.T)
+
+
+def grasp_map(payload: Payload, pose: ArrayLike) -> FloatArray:
+    """W = [W_1 ... W_N], shape (k, k N): ``F_o = W f`` for stacked grasp wrenches f."""
+    blocks = grasp_map_blocks(payload, pose)
+    return np.concatenate(list(blocks), axis=1)
+
+
+def grasp_poses(payload: Payload, pose: ArrayLike) -> FloatArray:
+    """Task-space poses that the robots' grasp frames must have, one row per grasp.
+
+    4-DoF: rows ``(x, y, z, yaw)``; 6-DoF: rows ``(x, y, z, R_WG row by row)``.
+    """
+    X = _pose(payload, pose)
+    R = object_rotation(payload, X)
+    r = _lever_arms(payload, X)
+    p = X[:3] + r
+    if payload.task_dim == 4:
+        yaw = np.array([X[3] + g.yaw for g in payload.grasps])
+        return np.column_stack([p, np.arctan2(np.sin(yaw), np.cos(yaw))])
+    Rg = np.array([R @ g.rotation for g in payload.grasps])
+    return np.column_stack([p, Rg.reshape(-1, 9)])
+
+
+def grasp_velocities(payload: Payload, pose: ArrayLike, V_o: ArrayLike) -> FloatArray:
+    """Task velocity of every grasp point, ``W_i^T V_o``, shape (N, k)."""
+    V = np.asarray(V_o, dtype=float)
+    if V.shape != (payload.task_dim,):
+        raise DimensionError(f"V_o must have shape ({payload.task_dim},), got {V.shape}")
+    blocks = grasp_map_blocks(payload, pose)
+    return np.asarray(np.einsum("nji,j->ni", blocks, V))
+
+
+def grasp_velocity_drift(
+    payload: Payload, pose: ArrayLike, V_o: ArrayLike, V_other: ArrayLike | None = None
+) -> FloatArray:
+    """``(d/dt W_i^T) V_other`` along the object motion V_o, shape (N, k).
+
+    The grasp task acceleration is ``W_i^T dV_o + (d/dt W_i^T) V_o``. With ``V_other`` (e.g. a
+    required object velocity) the rate of W_i^T is still taken along the measured V_o.
+    """
+    V = np.asarray(V_o, dtype=float)
+    Vx = V if V_other is None else np.asarray(V_other, dtype=float)
+    k = payload.task_dim
+    if V.shape != (k,) or Vx.shape != (k,):
+        raise DimensionError(f"V_o and V_other must have shape ({k},), got {V.shape}, {Vx.shape}")
+    r = _lever_arms(payload, pose)
+    omega = np.array([0.0, 0.0, V[3]]) if k == 4 else V[3:]
+    w_other = np.array([0.0, 0.0, Vx[3]]) if k == 4 else Vx[3:]
+    r_dot = np.cross(omega, r)  # d/dt r_i
+    lin = np.cross(w_other, r_dot)  # d/dt (ω_other × r_i) at fixed ω_other
+    out = np.zeros((payload.n_grasps, k))
+    out[:, :3] = lin
+    return out
+
+
+def load_distribution(
+    payload: Payload, pose: ArrayLike, weights: ArrayLike | None = None
+) -> FloatArray:
+    """A right inverse W⁺ of the grasp map (paper eq. 8), shape (k N, k).
+
+    ``weights`` (one positive number per grasp, default equal) are the shares α_i: the weighted
+    inverse ``Λ W^T (W Λ W^T)^{-1}`` with ``Λ = diag(α_i I_k)`` minimises ``Σ |f_i|² / α_i``; equal
+    weights give the Moore-Penrose inverse, which produces no internal wrench.
+    """
+    W = grasp_map(payload, pose)
+    N, k = payload.n_grasps, payload.task_dim
+    if weights is None:
+        alpha = np.full(N, 1.0 / N)
+    else:
+        alpha = np.asarray(weights, dtype=float)
+        if alpha.shape != (N,):
+            raise ConfigError(
+                f"load weights must have one entry per grasp ({N}), got {alpha.shape}"
+            )
+        if not np.all(np.isfinite(alpha)) or np.any(alpha <= 0.0):
+            raise ConfigError(f"load weights must be finite and > 0, got {alpha.tolist()}")
+    lam = np.repeat(alpha, k)
+    WL = W * lam  # W Λ
+    return np.asarray(WL.T @ np.linalg.inv(WL @ W.T))
+
+
+def internal_wrench_basis(payload: Payload, pose: ArrayLike) -> FloatArray:
+    """An orthonormal basis of the internal wrenches (null space of W), shape (k N, k N - k)."""
+    return np.asarray(null_space(grasp_map(payload, pose)))
+
+
+def internal_part(payload: Payload, pose: ArrayLike, f: ArrayLike) -> FloatArray:
+    """The internal part ``f - W⁺ W f`` of stacked grasp wrenches f (equal-sharing W⁺)."""
+    fv = np.asarray(f, dtype=float)
+    k, N = payload.task_dim, payload.n_grasps
+    if fv.shape != (k * N,):
+        raise DimensionError(f"f must have shape ({k * N},), got {fv.shape}")
+    W = grasp_map(payload, pose)
+    Wp = load_distribution(payload, pose)
+    return np.asarray(fv - Wp @ (W @ fv))

@@ -1,0 +1,120 @@
+"""Desired object trajectories with analytic derivatives.
+
+A trajectory maps time t to ``(X_d, V_d, A_d)``: desired pose, velocity and acceleration in the
+task coordinates of the payload (``(x, y, z, β)`` for the 4-DoF task).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from comanip.errors import ConfigError
+
+__all__ = [
+    "Hold",
+    "QuinticSinusoid",
+    "Trajectory",
+    "brahmi2013_trajectory",
+    "quintic_blend",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class Trajectory(Protocol):
+    """Desired object motion."""
+
+    def evaluate(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Desired pose, velocity and acceleration at time t."""
+        ...
+
+
+def quintic_blend(tau: float) -> tuple[float, float, float]:
+    """``s(τ) = 10τ³ - 15τ⁴ + 6τ⁵`` and its first two derivatives in τ, τ clamped to [0, 1]."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0
+    s = tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
+    ds = 30.0 * tau**2 * (1.0 - tau) ** 2
+    dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    return s, ds, dds
+
+
+@dataclass(frozen=True)
+class QuinticSinusoid:
+    """A quintic ramp from ``start`` to ``end`` over ``duration`` with a sinusoid on one axis.
+
+    ``X_d(t) = start + (end - start) s(t/T) + amplitude · sin(2π cycles s(t/T)) e_axis``; after T
+    it holds ``end``. This is the paper's trajectory (DESIGN §6) with amplitude 0.2 m along x.
+    """
+
+    start: FloatArray
+    end: FloatArray
+    duration: float
+    amplitude: float = 0.0
+    axis: int = 0
+    cycles: float = 1.0
+
+    def __post_init__(self) -> None:
+        a = np.array(self.start, dtype=float)
+        b = np.array(self.end, dtype=float)
+        if a.shape != b.shape or a.ndim != 1:
+            raise ConfigError(
+                f"trajectory.start and .end must be equal-length vectors, got {a.shape}, {b.shape}"
+            )
+        if not (np.isfinite(self.duration) and self.duration > 0.0):
+            raise ConfigError(f"trajectory.duration must be > 0, got {self.duration}")
+        if not 0 <= self.axis < a.size:
+            raise ConfigError(f"trajectory.axis must be in [0, {a.size - 1}], got {self.axis}")
+        a.setflags(write=False)
+        b.setflags(write=False)
+        object.__setattr__(self, "start", a)
+        object.__setattr__(self, "end", b)
+
+    def evaluate(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Desired pose, velocity and acceleration at time t (analytic)."""
+        T = self.duration
+        s, ds, dds = quintic_blend(t / T)
+        ds, dds = ds / T, dds / T**2
+        delta = self.end - self.start
+        X = self.start + delta * s
+        V = delta * ds
+        A = delta * dds
+        if self.amplitude != 0.0:
+            k = 2.0 * np.pi * self.cycles
+            X[self.axis] += self.amplitude * np.sin(k * s)
+            V[self.axis] += self.amplitude * k * np.cos(k * s) * ds
+            A[self.axis] += self.amplitude * (
+                k * np.cos(k * s) * dds - k * k * np.sin(k * s) * ds * ds
+            )
+        return X, V, A
+
+
+@dataclass(frozen=True)
+class Hold:
+    """Stay at a pose."""
+
+    pose: FloatArray
+
+    def evaluate(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The held pose with zero velocity and acceleration."""
+        X = np.array(self.pose, dtype=float)
+        return X, np.zeros_like(X), np.zeros_like(X)
+
+
+def brahmi2013_trajectory(
+    start: ArrayLike = (1.0, 1.1, 1.0, 0.0),
+    end: ArrayLike = (1.0, 5.0, 1.2, 0.0),
+    duration: float = 10.0,
+    amplitude: float = 0.2,
+) -> QuinticSinusoid:
+    """The reference trajectory of DESIGN §6: (1.0, 1.1, 1.0, 0) → (1.0, 5.0, 1.2, 0) in 10 s with a
+    0.2 m sinusoid along x (one period over the ramp)."""
+    return QuinticSinusoid(
+        np.asarray(start, float), np.asarray(end, float), duration, amplitude, 0, 1.0
+    )
