@@ -40,7 +40,7 @@ N_CASES = 200
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A uniformly random proper rotation, built without comanip (QR of a Gaussian matrix)."""
     Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
-    Q = Q * np.sign(np.diag(R))
+    Q = np.asarray(Q * np.sign(np.diag(R)), dtype=float)
     if np.linalg.det(Q) < 0.0:
         Q[:, 0] = -Q[:, 0]
     return Q
@@ -48,12 +48,12 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
 
 def random_vec(rng: np.random.Generator, n: int = 3, scale: float = 2.0) -> np.ndarray:
     """A vector with every component non-zero (|x_i| in [0.1, scale]) and random signs."""
-    return rng.uniform(0.1, scale, size=n) * rng.choice([-1.0, 1.0], size=n)
+    return np.asarray(rng.uniform(0.1, scale, size=n) * rng.choice([-1.0, 1.0], size=n))
 
 
 def random_unit(rng: np.random.Generator) -> np.ndarray:
     a = random_vec(rng)
-    return a / np.linalg.norm(a)
+    return np.asarray(a / np.linalg.norm(a))
 
 
 # --------------------------------------------------------------------------------------------
@@ -271,17 +271,21 @@ def test_force_transform_rejects_wrong_shapes() -> None:
 _H = 1e-5  # central-difference step; truncation error O(h²) ~ 1e-10 for these smooth functions
 
 
+def _Ut_revolute(q: float, R0: np.ndarray, p0: np.ndarray, a: np.ndarray) -> np.ndarray:
+    return velocity_transform(R0 @ axis_angle(a, q), p0)
+
+
+def _Ut_prismatic(q: float, R0: np.ndarray, p0: np.ndarray, a: np.ndarray) -> np.ndarray:
+    return velocity_transform(R0, p0 + R0 @ a * q)
+
+
 def test_velocity_transform_rate_revolute_matches_finite_differences() -> None:
     """R_AB(q) = R0 axis_angle(a, q), r_AB = p0: ω_rel = a q̇ (in B), v_rel = 0."""
     rng = np.random.default_rng(14)
     for _ in range(N_CASES):
         R0, p0, a = random_rotation(rng), random_vec(rng), random_unit(rng)
         q, qd = rng.uniform(-3.0, 3.0), rng.uniform(0.2, 3.0) * rng.choice([-1.0, 1.0])
-
-        def Ut(qq: float, R0=R0, p0=p0, a=a) -> np.ndarray:
-            return velocity_transform(R0 @ axis_angle(a, qq), p0)
-
-        fd = (Ut(q + _H) - Ut(q - _H)) / (2.0 * _H) * qd
+        fd = (_Ut_revolute(q + _H, R0, p0, a) - _Ut_revolute(q - _H, R0, p0, a)) / (2 * _H) * qd
         D = velocity_transform_rate(R0 @ axis_angle(a, q), p0, a * qd)
         np.testing.assert_allclose(D, fd, atol=1e-8)
         np.testing.assert_array_equal(
@@ -296,11 +300,7 @@ def test_velocity_transform_rate_prismatic_matches_finite_differences() -> None:
     for _ in range(N_CASES):
         R0, p0, a = random_rotation(rng), random_vec(rng), random_unit(rng)
         q, qd = rng.uniform(-2.0, 2.0), rng.uniform(0.2, 3.0) * rng.choice([-1.0, 1.0])
-
-        def Ut(qq: float, R0=R0, p0=p0, a=a) -> np.ndarray:
-            return velocity_transform(R0, p0 + R0 @ a * qq)
-
-        fd = (Ut(q + _H) - Ut(q - _H)) / (2.0 * _H) * qd
+        fd = (_Ut_prismatic(q + _H, R0, p0, a) - _Ut_prismatic(q - _H, R0, p0, a)) / (2 * _H) * qd
         D = velocity_transform_rate(R0, p0 + R0 @ a * q, np.zeros(3), a * qd)
         np.testing.assert_allclose(D, fd, atol=1e-8)
         assert np.max(np.abs(D)) > 0.1
@@ -317,7 +317,7 @@ def test_velocity_transform_rate_general_motion_and_batch() -> None:
 
     def pose(t: float) -> tuple[np.ndarray, np.ndarray]:
         # B rotates with constant ω_rel (in B) and its origin moves with R_AB(t) v_rel.
-        R = np.stack([R0[k] @ axis_angle(w[k], t * np.linalg.norm(w[k])) for k in range(n)])
+        R = np.stack([R0[k] @ axis_angle(w[k], t * float(np.linalg.norm(w[k]))) for k in range(n)])
         # r(t) = p0 + ∫ R(τ) v dτ: use the exact second-order expansion of the integral.
         Sw = skew(w)
         Rv_int = t * v + 0.5 * t**2 * (Sw @ v[..., None])[..., 0]
@@ -341,13 +341,13 @@ def test_forward_recursion_of_accelerations_across_a_joint() -> None:
         V_A0, dV_A = random_vec(rng, 6), random_vec(rng, 6)
         q0, qd0, qdd = rng.uniform(-3, 3), rng.uniform(-2, 2), rng.uniform(-2, 2)
         z = joint_motion_vector(a, prismatic=False)
-
-        def V_B(t: float, R0=R0, p0=p0, a=a, V_A0=V_A0, dV_A=dV_A, q0=q0, qd0=qd0, qdd=qdd, z=z):
-            q = q0 + qd0 * t + 0.5 * qdd * t**2
-            qd = qd0 + qdd * t
-            return velocity_transform(R0 @ axis_angle(a, q), p0) @ (V_A0 + dV_A * t) + z * qd
-
-        fd = (V_B(_H) - V_B(-_H)) / (2.0 * _H)
+        # V_B(t) along q(t) = q0 + qd0 t + qdd t²/2 and V_A(t) = V_A0 + dV_A t.
+        V_B = [
+            _Ut_revolute(q0 + qd0 * t + 0.5 * qdd * t**2, R0, p0, a) @ (V_A0 + dV_A * t)
+            + z * (qd0 + qdd * t)
+            for t in (_H, -_H)
+        ]
+        fd = (V_B[0] - V_B[1]) / (2.0 * _H)
         R = R0 @ axis_angle(a, q0)
         dV_B = (
             velocity_transform(R, p0) @ dV_A
@@ -395,17 +395,25 @@ def test_error_hierarchy(cls: type[Exception], builtin: type[Exception]) -> None
 
 
 def test_error_attributes_and_catching() -> None:
-    with pytest.raises(ArithmeticError, match="det J = 0") as info:
+    with pytest.raises(SingularityError, match="det J = 0") as info:
         raise SingularityError("det J = 0", time=1.25)
+    assert isinstance(info.value, ArithmeticError)
     assert info.value.time == 1.25
     assert SingularityError("x").time is None
 
-    with pytest.raises(RuntimeError, match="diverged") as info2:
+    with pytest.raises(SimulationDivergedError, match="diverged") as info2:
         raise SimulationDivergedError("run diverged", time=3.5, step=3500, quantity="tau")
     err = info2.value
+    assert isinstance(err, RuntimeError)
     assert (err.time, err.step, err.quantity) == (3.5, 3500, "tau")
     assert str(err) == "run diverged"
 
     for cls in (ConfigError, DimensionError, ModelError):
         with pytest.raises(ComanipError, match="bad"):
             raise cls("bad value")
+
+
+def test_wrap_angle_just_below_minus_pi_stays_in_range() -> None:
+    a = np.nextafter(-np.pi, -4.0)  # -3.1415926535897936
+    w = float(wrap_angle(a))
+    assert -np.pi <= w < np.pi

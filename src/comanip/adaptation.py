@@ -101,6 +101,12 @@ def _check(theta_hat: FloatArray, s: FloatArray, rho: FloatArray, bounds: Parame
             raise DimensionError(f"{name} must have shape {n}, got {arr.shape}")
     if rho.shape not in ((), n):
         raise DimensionError(f"rho must be a scalar or have shape {n}, got {rho.shape}")
+    if not np.all(np.isfinite(rho)) or np.any(rho < 0.0):
+        raise ConfigError(f"rho must be finite and >= 0, got {np.asarray(rho).tolist()}")
+    for name, arr in (("theta_hat", theta_hat), ("s", s)):
+        if not np.all(np.isfinite(arr)):
+            bad = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise ConfigError(f"{name} must be finite, got {name}[{bad}] = {arr[bad]}")
 
 
 def projected_rate(
@@ -134,8 +140,8 @@ def projected_step(
     The result never leaves the bounds; strictly inside them (and when the step stays inside) it
     equals the plain Euler step ``θ̂ + dt ρ s``.
     """
-    if not dt > 0.0:
-        raise ConfigError(f"dt must be > 0, got {dt}")
+    if not (np.isfinite(dt) and dt > 0.0):
+        raise ConfigError(f"dt must be finite and > 0, got {dt}")
     th = np.asarray(theta_hat, dtype=float)
     sv = np.asarray(s, dtype=float)
     r = np.asarray(rho, dtype=float)

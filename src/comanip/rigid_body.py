@@ -91,9 +91,18 @@ def inertia_problems(mass: float, com: ArrayLike, inertia: ArrayLike) -> list[st
         Empty when the inertia is physically valid.
     """
     problems: list[str] = []
-    m = float(mass)
-    c = np.asarray(com, dtype=float)
-    I = np.asarray(inertia, dtype=float)
+    try:
+        m = float(mass)
+    except (TypeError, ValueError):
+        return [f"mass must be a number, got {mass!r}"]
+    try:
+        c = np.asarray(com, dtype=float)
+    except (TypeError, ValueError):
+        return [f"com must be 3 numbers, got {com!r}"]
+    try:
+        I = np.asarray(inertia, dtype=float)
+    except (TypeError, ValueError):
+        return [f"inertia must be a 3×3 array of numbers, got {inertia!r}"]
     if not np.isfinite(m):
         problems.append(f"mass must be finite, got {m}")
     elif m <= 0.0:
@@ -156,11 +165,11 @@ class RigidBodyInertia:
     inertia: FloatArray = field(default_factory=lambda: np.eye(3))
 
     def __post_init__(self) -> None:
-        com = np.array(self.com, dtype=float)
-        inertia = np.array(self.inertia, dtype=float)
-        problems = inertia_problems(self.mass, com, inertia)
+        problems = inertia_problems(self.mass, self.com, self.inertia)
         if problems:
             raise ModelError("invalid rigid-body inertia: " + "; ".join(problems))
+        com = np.array(self.com, dtype=float)
+        inertia = np.array(self.inertia, dtype=float)
         com.setflags(write=False)
         inertia = 0.5 * (inertia + inertia.T)
         inertia.setflags(write=False)

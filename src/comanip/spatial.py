@@ -211,7 +211,9 @@ def joint_motion_vector(axis: ArrayLike, prismatic: bool) -> FloatArray:
 def wrap_angle(angle: ArrayLike) -> FloatArray:
     """Wrap an angle (or array of angles) to [-π, π)."""
     a = np.asarray(angle, dtype=float)
-    return np.asarray((a + np.pi) % (2.0 * np.pi) - np.pi, dtype=float)
+    w = (a + np.pi) % (2.0 * np.pi) - np.pi
+    # Just below -π the modulo rounds up to 2π, which would give +π: fold it back.
+    return np.asarray(np.where(w >= np.pi, w - 2.0 * np.pi, w), dtype=float)
 
 
 def yaw_of(R: ArrayLike) -> float:
