@@ -382,6 +382,8 @@ def regressor(dV_r: ArrayLike, V_r: ArrayLike, omega: ArrayLike, g_A: ArrayLike)
     Vr = _vec(V_r, 6, "V_r")
     w = _vec(omega, 3, "omega")
     g = _vec(g_A, 3, "g_A")
+    if dV.ndim == 1 and Vr.ndim == 1 and w.ndim == 1 and g.ndim == 1:
+        return _regressor_single(dV, Vr, w, g)
     a, alpha = dV[..., :3], dV[..., 3:]
     u, wr = Vr[..., :3], Vr[..., 3:]
     batch = np.broadcast_shapes(dV.shape[:-1], Vr.shape[:-1], w.shape[:-1], g.shape[:-1])
@@ -407,4 +409,81 @@ def regressor(dV_r: ArrayLike, V_r: ArrayLike, omega: ArrayLike, g_A: ArrayLike)
     Y[..., 3:, 10] = K[..., 0]
     Y[..., 3:, 11] = K[..., 1]
     Y[..., 3:, 12] = K[..., 2]
+    return Y
+
+
+def _regressor_single(dV: FloatArray, Vr: FloatArray, w: FloatArray, g: FloatArray) -> FloatArray:
+    """:func:`regressor` for one sample, in scalar arithmetic.
+
+    The same closed form as the batched path, written out entry by entry: a control step calls
+    the regressor once per body, and numpy's per-call overhead on 3-vectors dominates there.
+    """
+    ax, ay, az, al_x, al_y, al_z = dV.tolist()
+    ux, uy, uz, vx, vy, vz = Vr.tolist()
+    wx, wy, wz = w.tolist()
+    gx, gy, gz = g.tolist()
+    # lin = a + ω × u + g
+    lx = ax + wy * uz - wz * uy + gx
+    ly = ay + wz * ux - wx * uz + gy
+    lz = az + wx * uy - wy * ux + gz
+    # c = ω × w_r ; b = α + c
+    cx = wy * vz - wz * vy
+    cy = wz * vx - wx * vz
+    cz = wx * vy - wy * vx
+    bx, by, bz = al_x + cx, al_y + cy, al_z + cz
+    Y = np.zeros((6, N_PARAMETERS))
+    Y[0, 0], Y[1, 0], Y[2, 0] = lx, ly, lz
+    # [S(α) + S(ω) S(w_r)] : S(ω)S(w) = w ω^T - (ω·w) I
+    dot = wx * vx + wy * vy + wz * vz
+    Y[0, 1] = vx * wx - dot
+    Y[0, 2] = -al_z + vx * wy
+    Y[0, 3] = al_y + vx * wz
+    Y[1, 1] = al_z + vy * wx
+    Y[1, 2] = vy * wy - dot
+    Y[1, 3] = -al_x + vy * wz
+    Y[2, 1] = -al_y + vz * wx
+    Y[2, 2] = al_x + vz * wy
+    Y[2, 3] = vz * wz - dot
+    # -S(lin)
+    Y[3, 2], Y[3, 3] = lz, -ly
+    Y[4, 1], Y[4, 3] = -lz, lx
+    Y[5, 1], Y[5, 2] = ly, -lx
+
+    # K = L(b) + S(ω) L(w_r), columns (xx, yy, zz, xy, xz, yz)
+    # L(x) columns: xx -> (x1,0,0), yy -> (0,x2,0), zz -> (0,0,x3),
+    #               xy -> (x2,x1,0), xz -> (x3,0,x1), yz -> (0,x3,x2)
+    def cr(px: float, py: float, pz: float) -> tuple[float, float, float]:
+        return wy * pz - wz * py, wz * px - wx * pz, wx * py - wy * px
+
+    t = cr(vx, 0.0, 0.0)
+    k_xx = (bx + t[0], t[1], t[2])
+    t = cr(0.0, vy, 0.0)
+    k_yy = (t[0], by + t[1], t[2])
+    t = cr(0.0, 0.0, vz)
+    k_zz = (t[0], t[1], bz + t[2])
+    t = cr(vy, vx, 0.0)
+    k_xy = (by + t[0], bx + t[1], t[2])
+    t = cr(vz, 0.0, vx)
+    k_xz = (bz + t[0], t[1], bx + t[2])
+    t = cr(0.0, vz, vy)
+    k_yz = (t[0], bz + t[1], by + t[2])
+    for r in range(3):
+        Y[3 + r, 4] = k_yy[r] + k_zz[r]
+        Y[3 + r, 5] = k_xx[r] + k_zz[r]
+        Y[3 + r, 6] = k_xx[r] + k_yy[r]
+        Y[3 + r, 7] = -k_xy[r]
+        Y[3 + r, 8] = -k_xz[r]
+        Y[3 + r, 9] = -k_yz[r]
+        Y[3 + r, 10] = k_xx[r]
+        Y[3 + r, 11] = k_yy[r]
+        Y[3 + r, 12] = k_zz[r]
+    Y[3, 4] -= cx
+    Y[4, 4] -= cy
+    Y[5, 4] -= cz
+    Y[3, 5] -= cx
+    Y[4, 5] -= cy
+    Y[5, 5] -= cz
+    Y[3, 6] -= cx
+    Y[4, 6] -= cy
+    Y[5, 6] -= cz
     return Y
