@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from comanip.errors import DimensionError
 from comanip.robots.description import MobileManipulator
-from comanip.spatial import skew, velocity_transform, velocity_transform_rate, yaw_of
+from comanip.spatial import skew, velocity_transform, yaw_of
 
 __all__ = [
     "ChainMotion",
@@ -45,9 +45,17 @@ FloatArray = NDArray[np.float64]
 
 
 def _rodrigues(a: FloatArray, angle: float) -> FloatArray:
-    """Rotation about the unit axis a."""
-    K = skew(a)
-    return np.asarray(np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K))
+    """Rotation about the unit axis a (Rodrigues, written out: this is on the per-step path)."""
+    x, y, z = a.tolist()
+    c, s = np.cos(angle), np.sin(angle)
+    t = 1.0 - c
+    return np.array(
+        [
+            [c + t * x * x, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, c + t * y * y, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, c + t * z * z],
+        ]
+    )
 
 
 def _rot_z(angle: float) -> FloatArray:
@@ -134,18 +142,29 @@ def _transforms(poses: ChainPoses) -> FloatArray:
     return velocity_transform(poses.R_rel, poses.r_rel)
 
 
-def _transform_rates(robot: MobileManipulator, poses: ChainPoses, qd_arm: FloatArray) -> FloatArray:
-    """d/dt U_{k-1,k}^T for k = 1..n+1 (entry 0 unused; the tip's is zero)."""
-    nb = robot.n_joints + 2
-    D = np.zeros((nb, 6, 6))
-    for j, joint in enumerate(robot.arm.joints):
-        k = j + 1
-        rate = joint.axis * qd_arm[j]
-        if joint.prismatic:
-            D[k] = velocity_transform_rate(poses.R_rel[k], poses.r_rel[k], np.zeros(3), rate)
-        else:
-            D[k] = velocity_transform_rate(poses.R_rel[k], poses.r_rel[k], rate)
-    return D
+def _transform_rate_times(
+    robot: MobileManipulator, k: int, Ut_k: FloatArray, X: FloatArray, qd_arm: FloatArray
+) -> FloatArray:
+    """``(d/dt U_{k-1,k}^T) X`` for a matrix X with 6 rows (k = 1..n; the tip's rate is zero).
+
+    For a revolute joint (B rotating at ω = a q̇ in B, fixed origin) ``d/dt U^T = -Ŝ U^T`` with
+    ``Ŝ = blockdiag(S(ω), S(ω))``; for a prismatic one (origin moving at v = a q̇ in B)
+    ``d/dt U^T = [[0, -S(v) R^T], [0, 0]]`` (see :func:`comanip.spatial.velocity_transform_rate`,
+    of which this is the product written out).
+    """
+    joint = robot.arm.joints[k - 1]
+    x, y, z = (joint.axis * qd_arm[k - 1]).tolist()
+    S = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    if joint.prismatic:
+        out = np.zeros_like(X)
+        # U^T's lower-right block is R^T: the rate is -S(v) R^T acting on the angular rows.
+        out[:3] = -S @ (Ut_k[3:, 3:] @ X[3:])
+        return out
+    Y = Ut_k @ X
+    out = np.empty_like(Y)
+    out[:3] = -S @ Y[:3]
+    out[3:] = -S @ Y[3:]
+    return out
 
 
 def body_jacobians(robot: MobileManipulator, q: ArrayLike) -> FloatArray:
@@ -214,7 +233,6 @@ def chain_motion(
     n = robot.n_joints
     poses = chain_poses(robot, qv)
     Ut = _transforms(poses)
-    dUt = _transform_rates(robot, poses, zv[2:])
     z = _motion_vectors(robot)
     J = np.zeros((n + 2, 6, n + 2))
     dJ = np.zeros_like(J)
@@ -222,8 +240,9 @@ def chain_motion(
     J[0, 5, 1] = 1.0
     for k in range(1, n + 2):
         J[k] = Ut[k] @ J[k - 1]
-        dJ[k] = dUt[k] @ J[k - 1] + Ut[k] @ dJ[k - 1]
+        dJ[k] = Ut[k] @ dJ[k - 1]
         if k <= n:
+            dJ[k] += _transform_rate_times(robot, k, Ut[k], J[k - 1], zv[2:])
             J[k, :, 1 + k] += z[k - 1]
     V = J @ zv
     V_r = dV_r = None
