@@ -34,6 +34,7 @@ __all__ = [
     "Grasp",
     "Payload",
     "brahmi2013_payload",
+    "circular_grasps",
     "grasp_map",
     "grasp_map_blocks",
     "grasp_poses",
@@ -144,6 +145,49 @@ def brahmi2013_payload() -> Payload:
         (Grasp.at([-0.5, 0.0, 0.0], 0.0), Grasp.at([0.5, 0.0, 0.0], np.pi)),
         task_dim=4,
     )
+
+
+def circular_grasps(
+    n: int, radius: float, height: float = 0.0, phase: float = 0.0
+) -> tuple[Grasp, ...]:
+    """``n`` grasps evenly spaced on a circle around O's z axis, each reached from outside.
+
+    Grasp i sits at angle ``φ_i = phase + 2π i / n`` on the circle of radius ``radius`` in O's xy
+    plane at ``z = height``; its grasp frame has yaw ``φ_i + π`` relative to O, so the robot's
+    tip (the grasp frame's x axis) points at O's axis: the robot stands outside the circle and
+    reaches inward. ``circular_grasps(2, 0.5, phase=π)`` gives the grasps of
+    :func:`brahmi2013_payload` (DESIGN §4): (-0.5, 0, 0) with yaw 0 and (+0.5, 0, 0) with yaw π.
+
+    Parameters
+    ----------
+    n : int
+        Number of grasps (>= 1).
+    radius : float
+        Circle radius, m (> 0 and finite).
+    height : float
+        z of the grasp points in O, m.
+    phase : float
+        Angle of grasp 0, rad.
+
+    Raises
+    ------
+    ModelError
+        If n < 1, radius is not > 0 and finite, or height/phase are not finite.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ModelError(f"circular_grasps: n must be an integer >= 1, got {n!r}")
+    if not (np.isfinite(radius) and radius > 0.0):
+        raise ModelError(f"circular_grasps: radius must be > 0 and finite, got {radius}")
+    if not (np.isfinite(height) and np.isfinite(phase)):
+        raise ModelError(
+            f"circular_grasps: height and phase must be finite, got height={height}, phase={phase}"
+        )
+    grasps = []
+    for i in range(int(n)):
+        phi = phase + 2.0 * np.pi * i / n
+        position = [radius * np.cos(phi), radius * np.sin(phi), height]
+        grasps.append(Grasp.at(position, phi + np.pi))
+    return tuple(grasps)
 
 
 def _pose(payload: Payload, pose: ArrayLike) -> FloatArray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from comanip.robots.assembly import AssemblyMethod, assemble, assemble_robot, pose_residual
 from comanip.robots.description import (
     Arm,
     DifferentialDrivePlatform,
@@ -28,6 +29,7 @@ from comanip.robots.presets import PRESETS, li_ge_wang_2008
 __all__ = [
     "PRESETS",
     "Arm",
+    "AssemblyMethod",
     "ChainMotion",
     "ChainPoses",
     "DifferentialDrivePlatform",
@@ -36,11 +38,14 @@ __all__ = [
     "Link",
     "MobileManipulator",
     "Transform",
+    "assemble",
+    "assemble_robot",
     "body_jacobians",
     "chain_motion",
     "chain_poses",
     "grasp_pose",
     "li_ge_wang_2008",
+    "pose_residual",
     "task_jacobian",
     "task_jacobian_rate",
     "task_selection",
