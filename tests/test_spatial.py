@@ -417,3 +417,12 @@ def test_wrap_angle_just_below_minus_pi_stays_in_range() -> None:
     a = np.nextafter(-np.pi, -4.0)  # -3.1415926535897936
     w = float(wrap_angle(a))
     assert -np.pi <= w < np.pi
+
+
+def test_yaw_of_is_continuous_through_vertical_pitch() -> None:
+    """yaw_of(rot_z(ψ) rot_y(θ)) = ψ for pitches past ±π/2 (the x-axis yaw would jump by π)."""
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        psi = rng.uniform(-np.pi + 1e-3, np.pi - 1e-3)
+        theta = rng.uniform(-np.pi + 1e-2, np.pi - 1e-2)
+        assert abs(yaw_of(rot_z(psi) @ rot_y(theta)) - psi) < 1e-12

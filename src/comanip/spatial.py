@@ -217,11 +217,12 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
 
 
 def yaw_of(R: ArrayLike) -> float:
-    """Yaw (rotation about world z) of a frame's x axis: ``atan2(R[1, 0], R[0, 0])``.
+    """Yaw of a frame about world z: ``atan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])``.
 
-    For a frame that carries no roll about its own x axis (a yaw joint followed by pitch joints,
-    as the reference arm), the rate of this angle is the world-z component of the angular
-    velocity.
+    For ``R = rot_z(ψ) @ P`` with P a pitch (rotation about a horizontal axis of the yawed frame,
+    as produced by a yaw joint followed by pitch joints, like the reference arm) this returns ψ
+    for every pitch short of ±π, and its rate is the world-z angular velocity. The plain yaw of
+    the x axis, ``atan2(R[1, 0], R[0, 0])``, would jump by π once the pitch passes the vertical.
     """
     M = np.asarray(R, dtype=float)
-    return float(np.arctan2(M[1, 0], M[0, 0]))
+    return float(np.arctan2(M[1, 0] - M[0, 1], M[0, 0] + M[1, 1]))

@@ -1,0 +1,1136 @@
+r"""The simulated plant: N mobile manipulators holding one rigid object (DESIGN §7).
+
+This is the truth model. Everything kinematic and dynamic about the robots comes from Pinocchio
+(PyPI package ``pin``); from comanip it uses only the frozen descriptions (geometry and true
+inertias), the pure helpers of :mod:`comanip.spatial` and the object-side grasp geometry of
+:mod:`comanip.payload` (re-implemented inline here for speed, and tested against it). It shares no
+code with the controllers.
+
+Pinocchio model of a robot
+--------------------------
+* Root joint ``JointModelPlanar`` carrying the platform inertia. Its configuration is
+  ``(x, y, cos θ, sin θ)`` and its velocity ``(v_x, v_y, ω_z)`` is expressed in the platform frame
+  P (heading π/2 with v_x > 0 moves along +y). No side slip is therefore the *constant* condition
+  ``v_y = 0``.
+* Arm joints: revolute or prismatic about the description's axis (aligned joint models when the
+  axis is a positive unit axis, ``*Unaligned`` ones otherwise), placed at ``mount ∘ origin`` for
+  joint 1 and ``origin`` for the others, each carrying its link's inertia.
+* An operational frame ``grasp`` at ``arm.tip`` on the last joint.
+
+The plant's configuration of robot i is ``q_i = (x, y, θ, q_1..n)`` and its reduced velocity
+``ζ_i = (v, ω, q̇_1..n)``; Pinocchio's velocity is ``S ζ_i`` with the constant selection S
+(``v_x = v``, ``v_y = 0``, ``ω_z = ω``). The configuration evolves by
+``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω`` and ``q̇_arm``.
+
+Reduced dynamics of one robot (d'Alembert: the ideal no-slip force does no work along S)::
+
+    M_r ζ̇ + b_r = Bᵀ τ − J_iᵀ f_i,    M_r = Sᵀ M(q) S,   b_r = Sᵀ nle(q, S ζ)        (1)
+
+with ``Bᵀ = robot.input_matrix()`` (``F_v = (τ_R + τ_L)/r``, ``M_ω = b (τ_R − τ_L)/r``) and
+f_i the wrench robot i applies to the object. Gravity is in ``nle`` (Pinocchio's
+``model.gravity`` is set to ``(0, 0, −gravity)``).
+
+Grasp task (4-DoF, DESIGN §4): the task velocity of robot i's grasp frame is the world-aligned
+linear velocity of the grasp point and the world-z angular velocity, rows (x, y, z, ω_z) of
+Pinocchio's ``LOCAL_WORLD_ALIGNED`` frame Jacobian, times S::
+
+    J_i = Σ4 J_frame(q_i) S,      J̇_i ζ_i = Σ4 (classical frame acceleration at ζ̇ = 0)        (2)
+
+and the task pose is ``(p, ψ)`` of the grasp frame with ``ψ = atan2(R10 − R01, R00 + R11)``, the
+yaw of the z-rotation closest to R. For a frame without roll (a yaw joint followed by pitch
+joints, as the reference arm) ψ is the yaw for every pitch, its rate is ω_z, and it equals
+:func:`comanip.spatial.yaw_of` (the yaw of the x axis) while the x axis is not past the
+vertical; unlike ``yaw_of`` it does not jump by π when an arm falls through q2 = −π/2, which
+would make the Baumgarte term below see a spurious yaw error of π and wreck the run.
+
+Object (4-DoF: roll and pitch held by an ideal constraint), frame O at the mass centre::
+
+    M_o dV_o + b_o = Σ_i W_i f_i,     M_o = diag(m, m, m, I_zz),   b_o = (0, 0, m g, 0)       (3)
+
+(the gyroscopic moment of a pure yaw rotation has no z component; its roll/pitch part is taken by
+the ideal constraint). ``W_i = [[I, 0], [(−r_y, r_x, 0), 1]]`` with r_i the world-aligned lever arm
+from the mass centre to grasp i (``payload.grasp_map_blocks``).
+
+Grasp constraints
+-----------------
+For every attached grasp, velocity level ``J_i ζ_i = W_iᵀ V_o``. With ``e_i`` the grasp residual
+(robot grasp-frame pose minus the object's grasp pose, yaw wrapped, :meth:`Plant.grasp_residual`)
+and ``ė_i = J_i ζ_i − W_iᵀ V_o`` its rate, the acceleration-level constraint with Baumgarte
+stabilisation ``ë + 2 α ė + β² e = 0`` reads::
+
+    J_i ζ̇_i − W_iᵀ dV_o = γ_i,   γ_i = −J̇_i ζ_i + (d/dt W_iᵀ) V_o − 2 α ė_i − β² e_i        (4)
+
+with ``(d/dt W_iᵀ) V_o = (−β̇² r_x, −β̇² r_y, 0, 0)`` (``payload.grasp_velocity_drift``).
+Default gains ``α = β = 20 1/s`` (critically damped, time constant 50 ms): with consistent
+initial conditions e and ė stay at the integrator's truncation level (≪ 1e-10), so the
+stabilisation injects no measurable energy; the gains are small against the RK4 stability limit
+(|λ dt| = 0.02 at 1 ms) and large enough to pull a few-mm grasp error (e.g. after
+:meth:`Plant.attach`) back within a fraction of a second.
+
+The KKT system
+--------------
+Unknowns: the reduced accelerations ``ζ̇_i``, ``dV_o`` and the grasp wrenches ``f_i`` (the Lagrange
+multipliers of the attached grasps)::
+
+    [ H   Aᵀ ] [acc]   [ h ]        H = blockdiag(M_r,1 .. M_r,N, M_o)
+    [ A   0  ] [ f ] = [ γ ],       A = rows [0 .. J_i .. 0, −W_iᵀ] per attached grasp
+                                    h = (Bᵀτ_1 − b_r,1, .., Bᵀτ_N − b_r,N, −b_o)
+
+It is solved in the range space: ``G f = A H⁻¹ h − γ`` with the symmetric positive (semi-)definite
+``G = A H⁻¹ Aᵀ = blockdiag(J_i M_r,i⁻¹ J_iᵀ) + Wᵀ M_o⁻¹ W`` (size k·N_attached), then
+``acc = H⁻¹ (h − Aᵀ f)``. H is block diagonal (one small Cholesky per robot) and G is factorised by
+Cholesky after symmetric Jacobi scaling (``D G D`` with ``D = diag(G)^{-1/2}``, which removes the
+mixed units m vs rad). The closed chain is singular when A loses row rank -- for the reference
+robots when both arms point straight down or up (q2 = ±π/2) together, the vertical squeeze between
+the grips is then undetermined -- and G becomes singular. (With identical robots the object's
+height forces sin q2 to be equal for both, so the two arms always reach q2 = ±π/2 together; the
+configuration space is a crossing of two branches there.) The LAPACK estimate of the reciprocal
+condition number of the scaled G is compared with ``singularity_tolerance``; below it (or when the
+Cholesky factorisation fails, or any result is not finite) :class:`~comanip.errors.SingularityError`
+is raised with the time. NaN is never returned. The default tolerance (1e-12) lets the passive
+fall of the reference scenario pass through q2 = −π/2 (its RK4 samples at 1 ms come within
+rcond ≈ 1e-9 of the singular point) with the energy drift still at the 1e-11 level: the motion on
+the branch is smooth and only the undetermined squeeze, which does no work, is ill-conditioned. A
+larger tolerance (e.g. 1e-3) makes the plant stop near such configurations instead.
+
+Implementation: per evaluation one Pinocchio pass per robot (``computeAllTerms`` then the frame
+Jacobian and the classical frame acceleration) fills stacked, preallocated buffers (padded to the
+largest n_dof); the rest is array code over all robots. A :class:`Plant` is therefore not
+thread-safe (one plant per thread).
+
+The cost is dominated by N Pinocchio evaluations; the dense Cholesky of G grows as (kN)³ but is
+negligible for N ≤ 8. Eliminating instead onto the payload block
+(``(M_o + Σ W_i Λ_i W_iᵀ) dV_o = ...`` with ``Λ_i = (J_i M_r,i⁻¹ J_iᵀ)⁻¹``) is linear in N but needs
+every robot's J_i to have full row rank on its own, which fails where a single arm is singular
+while the closed chain is not.
+
+Sign conventions
+----------------
+f_i (``PlantAccelerations.grasp_wrenches[i]``) is the wrench robot i applies to the object,
+world-aligned, at the grasp point, ordered (f_x, f_y, f_z, m_z); the robot feels −f_i through
+``J_iᵀ`` in (1). Generalized forces u are dual to ζ: ``(F_v, M_ω, τ_1..n)``. Energies: kinetic
+``½ Σ ζ_iᵀ M_r,i ζ_i + ½ V_oᵀ M_o V_o``, potential from Pinocchio plus ``m g z`` of the object, so
+``dE/dt = Σ ζ_iᵀ Bᵀ τ_i`` (the constraint forces do no work on the constraint manifold).
+
+Grasp events: :meth:`Plant.release` drops a grasp's rows from the KKT system (its wrench is zero
+from then on and the robot moves on its own); :meth:`Plant.attach` adds them back as a plastic
+impact: the velocities are projected, in the kinetic-energy metric H, onto the null space of the
+new A (``vel⁺ = vel − H⁻¹Aᵀ (A H⁻¹ Aᵀ)⁻¹ A vel``).
+
+The 6-DoF payload (``task_dim = 6``) is not implemented: :class:`Plant` raises ModelError.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
+
+from comanip.errors import ConfigError, DimensionError, ModelError, SingularityError
+from comanip.payload import Payload
+from comanip.rigid_body import RigidBodyInertia
+from comanip.robots.description import Joint, MobileManipulator, Transform
+from comanip.signals import Measurement
+from comanip.spatial import wrap_angle
+
+__all__ = [
+    "DEFAULT_BAUMGARTE",
+    "DEFAULT_SINGULARITY_TOLERANCE",
+    "Energy",
+    "Plant",
+    "PlantAccelerations",
+    "PlantState",
+]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+DEFAULT_BAUMGARTE: tuple[float, float] = (20.0, 20.0)
+"""Default Baumgarte gains (α, β) of ``ë + 2 α ė + β² e = 0``, 1/s."""
+
+DEFAULT_SINGULARITY_TOLERANCE: float = 1e-12
+"""Default lower bound on the reciprocal condition number of the Jacobi-scaled G = A H⁻¹ Aᵀ."""
+
+# Rows (x, y, z, ω_z) of a 6-D (linear-first) frame quantity: the 4-DoF task.
+_TASK_ROWS = np.array([0, 1, 2, 5])
+_K = 4  # task dimension
+_METHODS = ("rk4", "semi_implicit_euler")
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """The explicit state of the plant, which is also what a controller may measure.
+
+    Attributes
+    ----------
+    t : float
+        Time, s.
+    q : tuple of ndarray
+        Per robot ``(x, y, heading, q_1..n)``.
+    zeta : tuple of ndarray
+        Per robot the reduced velocity ``(v, ω, q̇_1..n)``.
+    X_o : ndarray, shape (4,)
+        Object pose ``(x, y, z, β)`` of its mass centre.
+    V_o : ndarray, shape (4,)
+        World-aligned object velocity ``(ẋ, ẏ, ż, β̇)``.
+    attached : tuple of bool
+        Which grasps are currently held.
+    """
+
+    t: float
+    q: tuple[FloatArray, ...]
+    zeta: tuple[FloatArray, ...]
+    X_o: FloatArray
+    V_o: FloatArray
+    attached: tuple[bool, ...]
+
+
+@dataclass(frozen=True)
+class PlantAccelerations:
+    """The solution of the KKT system at one state.
+
+    Attributes
+    ----------
+    dzeta : tuple of ndarray
+        Per robot ζ̇.
+    dV_o : ndarray, shape (4,)
+        Object acceleration (world-aligned).
+    grasp_wrenches : ndarray, shape (N, 4)
+        Wrench robot i applies to the object, world-aligned at the grasp point
+        ``(f_x, f_y, f_z, m_z)``; zero rows for released grasps.
+    """
+
+    dzeta: tuple[FloatArray, ...]
+    dV_o: FloatArray
+    grasp_wrenches: FloatArray
+
+
+@dataclass(frozen=True)
+class Energy:
+    """Mechanical energy of the whole system (robots and object), J."""
+
+    kinetic: float
+    potential: float
+
+    @property
+    def total(self) -> float:
+        """Kinetic plus potential energy."""
+        return self.kinetic + self.potential
+
+
+def _yaw(R: FloatArray) -> float:
+    """Yaw of the rotation about z closest to R: ``atan2(R10 − R01, R00 + R11)``.
+
+    For a frame without roll, ``R = R_z(ψ) R_y(θ)``, this is ψ for every pitch θ ≠ ±π, and its
+    rate is the world-z angular velocity. It equals :func:`comanip.spatial.yaw_of` (the yaw of
+    the x axis) while cos θ > 0, but unlike it does not jump by π when the x axis passes through
+    the vertical (an arm falling through q2 = −π/2), which would make the Baumgarte term see a
+    spurious error of π.
+    """
+    return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))
+
+
+def _se3(T: Transform) -> pin.SE3:
+    return pin.SE3(np.array(T.R, dtype=float), np.array(T.p, dtype=float))
+
+
+def _joint_model(joint: Joint) -> object:
+    """Pinocchio joint model for a description joint; aligned models are faster."""
+    a = np.asarray(joint.axis, dtype=float)
+    for k, name in enumerate("XYZ"):
+        e = np.zeros(3)
+        e[k] = 1.0
+        if np.array_equal(a, e):
+            return getattr(pin, ("JointModelP" if joint.prismatic else "JointModelR") + name)()
+    if joint.prismatic:
+        return pin.JointModelPrismaticUnaligned(a)
+    return pin.JointModelRevoluteUnaligned(a)
+
+
+def _pin_inertia(inertia: RigidBodyInertia) -> pin.Inertia:
+    return pin.Inertia(
+        float(inertia.mass), np.array(inertia.com, dtype=float), np.array(inertia.inertia)
+    )
+
+
+class _RobotModel:
+    """One robot's Pinocchio model, its reusable data and the constant maps S, Bᵀ."""
+
+    def __init__(self, robot: MobileManipulator, gravity: float) -> None:
+        model = pin.Model()
+        model.name = robot.name
+        root = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "platform")
+        model.appendBodyToJoint(root, _pin_inertia(robot.platform.inertia), pin.SE3.Identity())
+        parent = root
+        for k, (joint, link) in enumerate(zip(robot.arm.joints, robot.arm.links, strict=True)):
+            placement = _se3(robot.mount) * _se3(joint.origin) if k == 0 else _se3(joint.origin)
+            parent = model.addJoint(parent, _joint_model(joint), placement, joint.name)
+            model.appendBodyToJoint(parent, _pin_inertia(link.inertia), pin.SE3.Identity())
+        self.frame_id = model.addFrame(
+            pin.Frame("grasp", parent, _se3(robot.arm.tip), pin.FrameType.OP_FRAME)
+        )
+        model.gravity = pin.Motion(np.array([0.0, 0.0, -gravity, 0.0, 0.0, 0.0]))
+        self.model = model
+        self.data = model.createData()
+        self.robot = robot
+        self.n = robot.n_dof
+        self.nq = robot.nq
+        self.n_arm = robot.n_joints
+        # ζ → Pinocchio v: v = S ζ; S picks columns (v_x, ω_z, q̇_arm) = v indices 0, 2, 3, ...
+        self.idx = np.array([0, *range(2, model.nv)])
+        self.ix = np.ix_(self.idx, self.idx)
+        self.task_cols = np.ix_(_TASK_ROWS, self.idx)
+        self.Bt = robot.input_matrix()
+        self.limits = robot.torque_limits()
+        self.saturating = bool(np.any(np.isfinite(self.limits)))
+        self._q = np.zeros(model.nq)
+        self._v = np.zeros(model.nv)
+        # Views into the plant's stacked buffers, set by bind().
+        self._M_out = np.zeros((self.n, self.n))
+        self._b_out = np.zeros(self.n)
+        self._J_out = np.zeros((_K, self.n))
+        self._a_out = np.zeros(_K)
+        self._pose_out = np.zeros(_K)
+
+    def bind(
+        self, M: FloatArray, b: FloatArray, J: FloatArray, a: FloatArray, pose: FloatArray
+    ) -> None:
+        """Give the views of the plant's stacked buffers that :meth:`evaluate` fills."""
+        self._M_out, self._b_out, self._J_out, self._a_out, self._pose_out = M, b, J, a, pose
+
+    def evaluate(self, y: FloatArray, o: int) -> None:
+        """One Pinocchio pass at the robot's (q, ζ) in the flat state y (offset o); writes
+        M_r, b_r, J, J̇ζ and the grasp pose (x, y, z, yaw) into the bound views."""
+        nq = self.nq
+        qp = self._q
+        vp = self._v
+        th = float(y[o + 2])
+        qp[0] = y[o]
+        qp[1] = y[o + 1]
+        qp[2] = math.cos(th)
+        qp[3] = math.sin(th)
+        qp[4:] = y[o + 3 : o + nq]
+        vp[0] = y[o + nq]
+        vp[2:] = y[o + nq + 1 : o + nq + self.n]
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, qp, vp)
+        self._M_out[...] = data.M[self.ix]
+        self._b_out[...] = data.nle[self.idx]
+        self._J_out[...] = pin.getFrameJacobian(
+            model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED
+        )[self.task_cols]
+        # computeAllTerms leaves data.a at the zero-acceleration value, so this is J̇ Sζ.
+        self._a_out[...] = pin.getFrameClassicalAcceleration(
+            model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED
+        ).vector[_TASK_ROWS]
+        oMf = data.oMf[self.frame_id]  # updated by getFrameJacobian
+        pose = self._pose_out
+        pose[:3] = oMf.translation
+        pose[3] = _yaw(oMf.rotation)
+
+    def set_state(self, q: FloatArray, zeta: FloatArray | None) -> None:
+        """Fill the Pinocchio q (and v) buffers from the plant's (q, ζ)."""
+        qp = self._q
+        qp[0] = q[0]
+        qp[1] = q[1]
+        qp[2] = np.cos(q[2])
+        qp[3] = np.sin(q[2])
+        qp[4:] = q[3:]
+        if zeta is not None:
+            vp = self._v
+            vp[0] = zeta[0]
+            vp[2:] = zeta[1:]
+
+    def terms(
+        self, q: FloatArray, zeta: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, float]:
+        """Copies of (M_r, b_r, J, J̇ζ, grasp position, grasp yaw) by :meth:`evaluate` (the
+        same code path as the dynamics; it overwrites the bound scratch views)."""
+        self.evaluate(np.concatenate((q, zeta)), 0)
+        pose = self._pose_out
+        return (
+            self._M_out.copy(),
+            self._b_out.copy(),
+            self._J_out.copy(),
+            self._a_out.copy(),
+            pose[:3].copy(),
+            float(pose[3]),
+        )
+
+
+def _as_array(a: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    arr = np.array(a, dtype=float)
+    if arr.shape != shape:
+        raise DimensionError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class Plant:
+    """N mobile manipulators rigidly constrained to one object at their grasps (DESIGN §7).
+
+    Parameters
+    ----------
+    robots : sequence of MobileManipulator
+        One per grasp of ``payload``, in grasp order. True inertias are used.
+    payload : Payload
+        The object (``task_dim`` must be 4).
+    gravity : float
+        Magnitude of the gravity acceleration, m/s² (world gravity is (0, 0, −gravity)).
+    baumgarte : (float, float)
+        Gains (α, β) ≥ 0 of the constraint stabilisation ``ë + 2 α ė + β² e = 0``, 1/s
+        (default :data:`DEFAULT_BAUMGARTE` = (20, 20), see the module docstring).
+    singularity_tolerance : float
+        Lower bound on the estimated reciprocal condition number of the Jacobi-scaled constraint
+        matrix ``G = A H⁻¹ Aᵀ``; below it :class:`SingularityError` is raised (in (0, 1)).
+
+    Raises
+    ------
+    ModelError
+        If ``payload.task_dim`` is 6 (not implemented).
+    ConfigError
+        If the number of robots differs from the number of grasps or an option is out of range.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        *,
+        gravity: float = 9.81,
+        baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE,
+        singularity_tolerance: float = DEFAULT_SINGULARITY_TOLERANCE,
+    ) -> None:
+        robots = tuple(robots)
+        if payload.task_dim != 4:
+            raise ModelError(
+                f"payload.task_dim = {payload.task_dim}: the plant implements only the 4-DoF "
+                "task (x, y, z, yaw); the 6-DoF payload is not available"
+            )
+        if len(robots) != payload.n_grasps:
+            raise ConfigError(
+                f"robots: {len(robots)} given but the payload has {payload.n_grasps} grasps; "
+                "one robot per grasp is required"
+            )
+        if len(robots) == 0:
+            raise ConfigError("robots must hold at least one robot")
+        if not np.isfinite(gravity):
+            raise ConfigError(f"gravity must be finite, got {gravity}")
+        alpha, beta = (float(g) for g in baumgarte)
+        if not (np.isfinite(alpha) and np.isfinite(beta) and alpha >= 0.0 and beta >= 0.0):
+            raise ConfigError(f"baumgarte gains (α, β) must be finite and >= 0, got {baumgarte}")
+        if not (0.0 < singularity_tolerance < 1.0):
+            raise ConfigError(
+                f"singularity_tolerance must be in (0, 1), got {singularity_tolerance}"
+            )
+        self.robots: tuple[MobileManipulator, ...] = robots
+        self.payload: Payload = payload
+        self.n_robots: int = len(robots)
+        self.gravity = float(gravity)
+        self.baumgarte = (alpha, beta)
+        self.singularity_tolerance = float(singularity_tolerance)
+        self._models = tuple(_RobotModel(r, self.gravity) for r in robots)
+        # Object side (4-DoF): diagonal mass matrix, bias, grasp points and yaw offsets in O.
+        m = payload.inertia.mass
+        self._M_o = np.array([m, m, m, payload.inertia.inertia[2, 2]])
+        self._b_o = np.array([0.0, 0.0, m * self.gravity, 0.0])
+        self._M_o_inv = 1.0 / self._M_o
+        self._p_grasp = np.array([g.position for g in payload.grasps])
+        self._yaw_grasp = np.array([g.yaw for g in payload.grasps])
+        # Layout of the flat state y = [q_1, ζ_1, ..., q_N, ζ_N, X_o, V_o].
+        offsets = []
+        o = 0
+        for rm in self._models:
+            offsets.append(o)
+            o += rm.nq + rm.n
+        self._offsets = tuple(offsets)
+        self._o_payload = o
+        self._size = o + 2 * _K
+        self._alloc_buffers()
+
+    def _alloc_buffers(self) -> None:
+        """Stacked per-robot buffers (padded to the largest n_dof) and the index maps between
+        them and the flat state; the evaluation is then array code over all robots at once.
+
+        Padding: a robot with fewer DoF has identity mass-matrix rows, zero bias, zero Jacobian
+        columns and zero inputs there, so its padded accelerations are exactly zero and unused.
+        """
+        N = self.n_robots
+        nmax = max(rm.n for rm in self._models)
+        self._nmax = nmax
+        self._Mst = np.zeros((N, nmax, nmax))
+        self._bst = np.zeros((N, nmax))
+        self._Jst = np.zeros((N, _K, nmax))
+        self._ast = np.zeros((N, _K))
+        self._pst = np.zeros((N, _K))
+        self._Rst = np.zeros((N, nmax, _K + 1))
+        z_idx = np.full((N, nmax), self._size)  # padded entries read the appended zero
+        z_dst: list[int] = []
+        z_rows: list[int] = []
+        z_cols: list[int] = []
+        qrest_dst: list[int] = []
+        qrest_src: list[int] = []
+        for i, (o, rm) in enumerate(zip(self._offsets, self._models, strict=True)):
+            n, nq = rm.n, rm.nq
+            self._Mst[i, n:, n:] = np.eye(nmax - n)
+            rm.bind(
+                self._Mst[i, :n, :n],
+                self._bst[i, :n],
+                self._Jst[i, :, :n],
+                self._ast[i],
+                self._pst[i],
+            )
+            z_idx[i, :n] = np.arange(o + nq, o + nq + n)
+            z_dst.extend(range(o + nq, o + nq + n))
+            z_rows.extend([i] * n)
+            z_cols.extend(range(n))
+            # θ̇ = ω and q̇_arm: configuration entries o+2.. take ζ entries o+nq+1..
+            qrest_dst.extend(range(o + 2, o + nq))
+            qrest_src.extend(range(o + nq + 1, o + nq + n))
+        self._z_idx = z_idx
+        self._z_dst = np.array(z_dst)
+        self._z_rows = np.array(z_rows)
+        self._z_cols = np.array(z_cols)
+        self._x_idx = np.array(self._offsets)
+        self._qrest_dst = np.array(qrest_dst)
+        self._qrest_src = np.array(qrest_src)
+        self._W_template = np.tile(np.eye(_K), (1, N))
+        self._y_ext = np.zeros(self._size + 1)
+        self._th_idx = self._x_idx + 2
+        self._y_idx = self._x_idx + 1
+        self._P4 = np.column_stack((self._p_grasp, self._yaw_grasp))
+        self._Rb = np.eye(_K)  # (R_z(β)ᵀ ⊕ 1) so that P4 @ Rb has rows (R_z(β) p_i, yaw_i)
+        self._Mx = np.zeros((_K, _K))
+        self._att_cache: dict[tuple[bool, ...], tuple[bool, IntArray]] = {}
+
+    def _attached_index(self, attached: tuple[bool, ...]) -> tuple[bool, IntArray]:
+        """(all attached?, indices of the attached grasps), cached per pattern."""
+        hit = self._att_cache.get(attached)
+        if hit is None:
+            idx = np.flatnonzero(np.array(attached, dtype=bool)).astype(np.intp)
+            hit = (len(idx) == self.n_robots, idx)
+            self._att_cache[attached] = hit
+        return hit
+
+    # ------------------------------------------------------------------ construction
+    def initial_state(
+        self,
+        q: Sequence[ArrayLike],
+        X_o: ArrayLike,
+        zeta: Sequence[ArrayLike] | None = None,
+        V_o: ArrayLike | None = None,
+        t: float = 0.0,
+        attached: Sequence[bool] | None = None,
+        *,
+        tolerance: float | None = 5e-3,
+    ) -> PlantState:
+        """A validated state; velocities default to rest and every grasp to attached.
+
+        Parameters
+        ----------
+        q : sequence of array_like
+            Per robot ``(x, y, heading, q_1..n)``.
+        X_o : array_like, shape (4,)
+            Object pose.
+        zeta, V_o : optional
+            Per-robot reduced velocities and the object velocity (default zero). They are not
+            projected: pass consistent ones (see :meth:`project_velocities`).
+        t : float
+            Initial time.
+        attached : sequence of bool, optional
+            Which grasps are held (default all).
+        tolerance : float or None
+            Largest admissible grasp residual (m and rad) of an attached grasp; None skips the
+            check.
+
+        Raises
+        ------
+        DimensionError, ConfigError
+            On a wrong shape or non-finite value, or an attached grasp farther than
+            ``tolerance`` from the robot's grasp frame.
+        """
+        N = self.n_robots
+        if len(q) != N:
+            raise DimensionError(f"q must hold one configuration per robot ({N}), got {len(q)}")
+        qs = tuple(
+            _as_array(qi, (rm.nq,), f"q[{i}]")
+            for i, (qi, rm) in enumerate(zip(q, self._models, strict=True))
+        )
+        if zeta is None:
+            zs = tuple(np.zeros(rm.n) for rm in self._models)
+        else:
+            if len(zeta) != N:
+                raise DimensionError(f"zeta must hold one vector per robot ({N}), got {len(zeta)}")
+            zs = tuple(
+                _as_array(zi, (rm.n,), f"zeta[{i}]")
+                for i, (zi, rm) in enumerate(zip(zeta, self._models, strict=True))
+            )
+        X = _as_array(X_o, (_K,), "X_o")
+        V = np.zeros(_K) if V_o is None else _as_array(V_o, (_K,), "V_o")
+        if attached is None:
+            att = (True,) * N
+        else:
+            att = tuple(bool(a) for a in attached)
+            if len(att) != N:
+                raise DimensionError(f"attached must hold one flag per robot ({N}), got {len(att)}")
+        if not np.isfinite(t):
+            raise ConfigError(f"t must be finite, got {t}")
+        state = self._freeze(float(t), qs, zs, X, V, att)
+        if tolerance is not None:
+            res = self.grasp_residual(state)
+            for i in range(N):
+                err = max(float(np.linalg.norm(res[i, :3])), abs(float(res[i, 3])))
+                if att[i] and err > tolerance:
+                    raise ConfigError(
+                        f"initial_state: grasp {i} is attached but robot {self.robots[i].name!r}"
+                        f"'s grasp frame is {err:.3g} (m or rad) from it; allowed tolerance "
+                        f"{tolerance:g} (assemble the robots on the object first)"
+                    )
+        return state
+
+    def with_payload_inertia(self, inertia: RigidBodyInertia) -> Plant:
+        """A new plant with the same robots and options and the object's inertia replaced."""
+        payload = Payload(inertia, self.payload.grasps, self.payload.task_dim)
+        return Plant(
+            self.robots,
+            payload,
+            gravity=self.gravity,
+            baumgarte=self.baumgarte,
+            singularity_tolerance=self.singularity_tolerance,
+        )
+
+    # ------------------------------------------------------------------ per-robot truth
+    def _robot(self, i: int) -> _RobotModel:
+        if not (isinstance(i, int | np.integer) and 0 <= i < self.n_robots):
+            raise ConfigError(f"robot index i must be an int in [0, {self.n_robots}), got {i!r}")
+        return self._models[int(i)]
+
+    def reduced_dynamics(
+        self, i: int, q_i: ArrayLike, zeta_i: ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(M_r, b_r)`` of robot i (eq. 1): ``M_r ζ̇ + b_r = Bᵀτ − J_iᵀ f_i``.
+
+        ``M_r = Sᵀ M S``, ``b_r = Sᵀ nle(q, S ζ)`` from Pinocchio, gravity included.
+        """
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        z = _as_array(zeta_i, (rm.n,), "zeta_i")
+        M_r, b_r, *_ = rm.terms(q, z)
+        return M_r, b_r
+
+    def grasp_jacobian(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Task Jacobian J_i (4, n_dof) of robot i's grasp frame (eq. 2): rows (x, y, z, ω_z),
+        world-aligned, columns ζ."""
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        rm.set_state(q, None)
+        pin.computeJointJacobians(rm.model, rm.data, rm._q)
+        J6 = pin.getFrameJacobian(rm.model, rm.data, rm.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        return np.asarray(J6[rm.task_cols])
+
+    def grasp_drift(self, i: int, q_i: ArrayLike, zeta_i: ArrayLike) -> FloatArray:
+        """``J̇_i ζ_i`` (4,): the grasp point's classical acceleration and ω̇_z at ζ̇ = 0 (eq. 2)."""
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        z = _as_array(zeta_i, (rm.n,), "zeta_i")
+        rm.set_state(q, z)
+        pin.forwardKinematics(rm.model, rm.data, rm._q, rm._v, np.zeros(rm.model.nv))
+        acc = pin.getFrameClassicalAcceleration(
+            rm.model, rm.data, rm.frame_id, pin.LOCAL_WORLD_ALIGNED
+        )
+        return np.asarray(acc.vector[_TASK_ROWS])
+
+    def grasp_pose(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Task pose ``(x, y, z, yaw)`` of robot i's grasp frame (world)."""
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        rm.set_state(q, None)
+        pin.framesForwardKinematics(rm.model, rm.data, rm._q)
+        oMf = rm.data.oMf[rm.frame_id]
+        return np.array([*oMf.translation, _yaw(oMf.rotation)])
+
+    def inverse_dynamics(
+        self,
+        i: int,
+        q_i: ArrayLike,
+        zeta_i: ArrayLike,
+        dzeta_i: ArrayLike,
+        f_i: ArrayLike,
+    ) -> FloatArray:
+        """Generalized forces ``u = M_r ζ̇ + b_r + J_iᵀ f_i`` dual to ζ: ``(F_v, M_ω, τ_1..n)``.
+
+        Computed by Pinocchio's RNEA at ``(q, S ζ, S ζ̇)`` projected on S, plus ``J_iᵀ f_i``.
+        """
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        z = _as_array(zeta_i, (rm.n,), "zeta_i")
+        dz = _as_array(dzeta_i, (rm.n,), "dzeta_i")
+        f = _as_array(f_i, (_K,), "f_i")
+        rm.set_state(q, z)
+        a = np.zeros(rm.model.nv)
+        a[rm.idx] = dz
+        tau = pin.rnea(rm.model, rm.data, rm._q, rm._v, a)
+        return np.asarray(tau[rm.idx] + self.grasp_jacobian(i, q).T @ f)
+
+    def actuator_torques(self, i: int, u: ArrayLike) -> FloatArray:
+        """Actuator torques ``τ = (τ_R, τ_L, τ_1..n)`` with ``Bᵀ τ = u`` (DESIGN §3):
+        ``τ_R,L = (r/2)(F_v ± M_ω/b)``."""
+        rm = self._robot(i)
+        uu = _as_array(u, (rm.n,), "u")
+        tau = uu.copy()
+        tau[0], tau[1] = rm.robot.platform.wheel_torques(float(uu[0]), float(uu[1]))
+        return tau
+
+    def saturate(self, tau: Sequence[ArrayLike]) -> tuple[FloatArray, ...]:
+        """Actuator torques clipped to each robot's torque limits (none by default)."""
+        if len(tau) != self.n_robots:
+            raise DimensionError(
+                f"tau must hold one torque vector per robot ({self.n_robots}), got {len(tau)}"
+            )
+        out = []
+        for i, (ti, rm) in enumerate(zip(tau, self._models, strict=True)):
+            t = np.asarray(ti, dtype=float)
+            if t.shape != (rm.n,):
+                raise DimensionError(f"tau[{i}] must have shape ({rm.n},), got {t.shape}")
+            if not np.all(np.isfinite(t)):
+                raise ConfigError(f"tau[{i}] must be finite, got {t.tolist()}")
+            out.append(np.clip(t, -rm.limits, rm.limits) if rm.saturating else t.copy())
+        return tuple(out)
+
+    # ------------------------------------------------------------------ state packing
+    def _freeze(
+        self,
+        t: float,
+        q: tuple[FloatArray, ...],
+        zeta: tuple[FloatArray, ...],
+        X_o: FloatArray,
+        V_o: FloatArray,
+        attached: tuple[bool, ...],
+    ) -> PlantState:
+        y = np.empty(self._size)
+        for o, rm, qi, zi in zip(self._offsets, self._models, q, zeta, strict=True):
+            y[o : o + rm.nq] = qi
+            y[o + rm.nq : o + rm.nq + rm.n] = zi
+        p = self._o_payload
+        y[p : p + _K] = X_o
+        y[p + _K :] = V_o
+        return self._unpack(t, y, attached)
+
+    def _unpack(self, t: float, y: FloatArray, attached: tuple[bool, ...]) -> PlantState:
+        """A state whose arrays are read-only views of the fresh flat vector y."""
+        y.setflags(write=False)
+        qs = []
+        zs = []
+        for o, rm in zip(self._offsets, self._models, strict=True):
+            qs.append(y[o : o + rm.nq])
+            zs.append(y[o + rm.nq : o + rm.nq + rm.n])
+        p = self._o_payload
+        return PlantState(t, tuple(qs), tuple(zs), y[p : p + _K], y[p + _K :], attached)
+
+    def _pack(self, state: PlantState) -> FloatArray:
+        N = self.n_robots
+        if len(state.q) != N or len(state.zeta) != N or len(state.attached) != N:
+            raise DimensionError(
+                f"state must hold {N} robots (q, zeta, attached), got "
+                f"{len(state.q)}, {len(state.zeta)}, {len(state.attached)}"
+            )
+        y = np.empty(self._size)
+        for i, (o, rm) in enumerate(zip(self._offsets, self._models, strict=True)):
+            qi, zi = state.q[i], state.zeta[i]
+            if np.shape(qi) != (rm.nq,) or np.shape(zi) != (rm.n,):
+                raise DimensionError(
+                    f"state.q[{i}] / state.zeta[{i}] must have shapes ({rm.nq},) / ({rm.n},), "
+                    f"got {np.shape(qi)} / {np.shape(zi)}"
+                )
+            y[o : o + rm.nq] = qi
+            y[o + rm.nq : o + rm.nq + rm.n] = zi
+        p = self._o_payload
+        if np.shape(state.X_o) != (_K,) or np.shape(state.V_o) != (_K,):
+            raise DimensionError(
+                f"state.X_o and state.V_o must have shape ({_K},), got "
+                f"{np.shape(state.X_o)}, {np.shape(state.V_o)}"
+            )
+        y[p : p + _K] = state.X_o
+        y[p + _K :] = state.V_o
+        return y
+
+    def _inputs(self, tau: Sequence[ArrayLike]) -> FloatArray:
+        """Generalized forces u_i = Bᵀ sat(τ_i), stacked (N, n_max), zero-padded."""
+        U = np.zeros((self.n_robots, self._nmax))
+        for i, (rm, t) in enumerate(zip(self._models, self.saturate(tau), strict=True)):
+            U[i, : rm.n] = rm.Bt @ t
+        return U
+
+    # ------------------------------------------------------------------ object geometry
+    def _object_geometry(
+        self, X: FloatArray, V: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Lever arms r_i (N, 3), grasp poses (N, 4), object-side grasp velocities W_iᵀ V_o
+        (N, 4), 4-DoF (the inline, vectorised form of payload.grasp_map_blocks/grasp_poses)."""
+        c, s = np.cos(X[3]), np.sin(X[3])
+        P = self._p_grasp
+        r = np.empty_like(P)
+        r[:, 0] = c * P[:, 0] - s * P[:, 1]
+        r[:, 1] = s * P[:, 0] + c * P[:, 1]
+        r[:, 2] = P[:, 2]
+        poses = np.empty((self.n_robots, _K))
+        poses[:, :3] = X[:3] + r
+        poses[:, 3] = X[3] + self._yaw_grasp
+        vel = np.empty((self.n_robots, _K))
+        vel[:, :3] = V[:3]
+        vel[:, 0] -= V[3] * r[:, 1]
+        vel[:, 1] += V[3] * r[:, 0]
+        vel[:, 3] = V[3]
+        return r, poses, vel
+
+    # ------------------------------------------------------------------ dynamics
+    def _solve(
+        self, t: float, y: FloatArray, U: FloatArray, attached: tuple[bool, ...]
+    ) -> tuple[FloatArray, FloatArray]:
+        """State derivative dy and grasp wrenches F (N, 4) at the flat state y (the KKT solve).
+
+        One Pinocchio pass per robot fills the stacked buffers; everything else is array code
+        over all robots at once (the cost per step matters: 4 calls per RK4 step).
+        """
+        N = self.n_robots
+        K = _K
+        for o, rm in zip(self._offsets, self._models, strict=True):
+            rm.evaluate(y, o)
+        p = self._o_payload
+        X = y[p : p + K]
+        V = y[p + K :]
+        beta = float(X[3])
+        wz = float(V[3])
+        y_ext = self._y_ext
+        y_ext[:-1] = y
+        Z = y_ext[self._z_idx]  # (N, n_max) reduced velocities, zero-padded
+        dy = np.empty(self._size)
+        # Configuration kinematics: ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, q̇_arm.
+        th = y[self._th_idx]
+        dy[self._x_idx] = Z[:, 0] * np.cos(th)
+        dy[self._y_idx] = Z[:, 0] * np.sin(th)
+        dy[self._qrest_dst] = y[self._qrest_src]
+        # Unconstrained solves with M_r for [J_iᵀ | h_i], h_i = Bᵀτ_i − b_r,i (eq. 1).
+        Rst = self._Rst
+        Rst[:, :, :K] = self._Jst.transpose(0, 2, 1)
+        Rst[:, :, K] = U - self._bst
+        Xs = np.empty_like(Rst)
+        for i in range(N):
+            _, Xs[i], info = lapack.dposv(self._Mst[i], Rst[i])
+            if info != 0:
+                raise SingularityError(
+                    f"robot {i}'s reduced mass matrix is not positive definite at t = {t:.6g} s",
+                    time=t,
+                )
+        dz = Xs[:, :, K].copy()
+        F = np.zeros((N, K))
+        minv = self._M_o_inv
+        all_attached, a = self._attached_index(attached)
+        na = N if all_attached else len(a)
+        if na:
+            alpha2 = 2.0 * self.baumgarte[0]
+            beta_sq = self.baumgarte[1] ** 2
+            c = math.cos(beta)
+            s = math.sin(beta)
+            # T = rows (r_x, r_y, r_z, grasp yaw offset): lever arms r_i = R_z(β) p_i.
+            Rb = self._Rb
+            Rb[0, 0] = c
+            Rb[0, 1] = s
+            Rb[1, 0] = -s
+            Rb[1, 1] = c
+            T = self._P4 @ Rb
+            rx = T[:, 0]
+            ry = T[:, 1]
+            # Pose error e (robot grasp frame minus object grasp pose, yaw wrapped).
+            e = self._pst - T
+            e -= X
+            e[:, 3] = (e[:, 3] + math.pi) % (2.0 * math.pi) - math.pi
+            # γ_i of eq. (4): −J̇ζ + (d/dt W_iᵀ)V_o − 2α ė − β² e with ė = Jζ − W_iᵀV_o,
+            # W_iᵀV_o = V_o + ω_z (−r_y, r_x, 0, 0) and (d/dt W_iᵀ)V_o = −ω_z² (r_x, r_y, 0, 0):
+            # the terms in r are T @ Mx.
+            Mx = self._Mx
+            Mx[0, 0] = Mx[1, 1] = -wz * wz
+            Mx[0, 1] = alpha2 * wz
+            Mx[1, 0] = -alpha2 * wz
+            Jz = (self._Jst @ Z[:, :, None])[:, :, 0]
+            Jz -= V
+            gamma = T @ Mx
+            gamma -= self._ast
+            gamma -= alpha2 * Jz
+            gamma -= beta_sq * e
+            if all_attached:
+                J_a, X_a, g_a, rx_a, ry_a = self._Jst, Xs, gamma, rx, ry
+            else:
+                J_a, X_a, g_a, rx_a, ry_a = self._Jst[a], Xs[a], gamma[a], rx[a], ry[a]
+            kk = K * na
+            ar = np.arange(na)
+            # G = blockdiag(J_i M_r,i⁻¹ J_iᵀ) + Wᵀ M_o⁻¹ W, rhs = A H⁻¹ h − γ.
+            G = np.zeros((kk, kk))
+            G.reshape(na, K, na, K)[ar, :, ar, :] = J_a @ X_a[:, :, :K]
+            W = self._W_template[:, :kk].copy()
+            W[3, 0:kk:K] = -ry_a
+            W[3, 1:kk:K] = rx_a
+            WtM = W.T * minv
+            G += WtM @ W
+            rhs = ((J_a @ X_a[:, :, K : K + 1])[:, :, 0] - g_a).ravel()
+            rhs += WtM @ self._b_o
+            f = self._solve_constraint(G, rhs, t)
+            fa = f.reshape(na, K)
+            corr = (X_a[:, :, :K] @ fa[:, :, None])[:, :, 0]
+            if all_attached:
+                dz -= corr
+                F[...] = fa
+            else:
+                dz[a] -= corr
+                F[a] = fa
+            dy[p + K :] = (W @ f - self._b_o) * minv
+        else:
+            dy[p + K :] = -self._b_o * minv
+        dy[self._z_dst] = dz[self._z_rows, self._z_cols]
+        dy[p : p + K] = V
+        if not np.isfinite(dy).all():
+            raise SingularityError(
+                f"the constrained dynamics gave non-finite accelerations at t = {t:.6g} s", time=t
+            )
+        return dy, F
+
+    def _solve_constraint(self, G: FloatArray, rhs: FloatArray, t: float) -> FloatArray:
+        """Solve G f = rhs (G = A H⁻¹ Aᵀ) by Jacobi-scaled Cholesky, checking its condition."""
+        d = G.diagonal()
+        if not d.min() > 0.0:
+            raise SingularityError(
+                f"closed-chain constraint matrix is degenerate at t = {t:.6g} s "
+                f"(diagonal {d.tolist()})",
+                time=t,
+            )
+        sc = 1.0 / np.sqrt(d)
+        Gs = G * sc[:, None] * sc
+        cf, info = lapack.dpotrf(Gs)
+        rcond = 0.0
+        if info == 0:
+            rcond, info = lapack.dpocon(cf, float(np.abs(Gs).sum(axis=0).max()))
+        if info != 0 or not rcond >= self.singularity_tolerance:
+            raise SingularityError(
+                f"closed-chain singularity at t = {t:.6g} s: reciprocal condition number of the "
+                f"scaled constraint matrix {rcond:.3g} < singularity_tolerance "
+                f"{self.singularity_tolerance:g} (grasp constraints not independent, e.g. arms "
+                "at q2 = ±π/2 together)",
+                time=t,
+            )
+        x, _ = lapack.dpotrs(cf, rhs * sc)
+        return np.asarray(x * sc)
+
+    def forward_dynamics(self, state: PlantState, tau: Sequence[ArrayLike]) -> PlantAccelerations:
+        """Solve the KKT system (module docstring) at ``state`` with actuator torques ``tau``.
+
+        Torques are saturated first (:meth:`saturate`).
+
+        Raises
+        ------
+        SingularityError
+            At a closed-chain singularity (``.time`` is ``state.t``).
+        """
+        y = self._pack(state)
+        dy, F = self._solve(state.t, y, self._inputs(tau), state.attached)
+        dz = tuple(
+            dy[o + rm.nq : o + rm.nq + rm.n].copy()
+            for o, rm in zip(self._offsets, self._models, strict=True)
+        )
+        p = self._o_payload
+        return PlantAccelerations(dz, dy[p + _K :].copy(), F)
+
+    def step(
+        self,
+        state: PlantState,
+        tau: Sequence[ArrayLike],
+        dt: float,
+        method: str = "rk4",
+    ) -> PlantState:
+        """Advance by ``dt`` with the torques held constant over the step.
+
+        Parameters
+        ----------
+        method : {"rk4", "semi_implicit_euler"}
+            Classic fixed-step Runge–Kutta 4, or symplectic Euler (velocities first, then the
+            configuration with the new velocities).
+
+        Raises
+        ------
+        SingularityError
+            From any stage (``.time`` is the stage time).
+        """
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"dt must be > 0 and finite, got {dt}")
+        if method not in _METHODS:
+            raise ConfigError(f"method must be one of {_METHODS}, got {method!r}")
+        y = self._pack(state)
+        u = self._inputs(tau)
+        att = state.attached
+        t = state.t
+        if method == "rk4":
+            k1, _ = self._solve(t, y, u, att)
+            k2, _ = self._solve(t + 0.5 * dt, y + (0.5 * dt) * k1, u, att)
+            k3, _ = self._solve(t + 0.5 * dt, y + (0.5 * dt) * k2, u, att)
+            k4, _ = self._solve(t + dt, y + dt * k3, u, att)
+            y_new = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        else:
+            k1, _ = self._solve(t, y, u, att)
+            y_new = y.copy()
+            for o, rm in zip(self._offsets, self._models, strict=True):
+                zs = slice(o + rm.nq, o + rm.nq + rm.n)
+                y_new[zs] += dt * k1[zs]
+                z = y_new[zs]
+                th = y[o + 2]
+                y_new[o] += dt * z[0] * np.cos(th)
+                y_new[o + 1] += dt * z[0] * np.sin(th)
+                y_new[o + 2 : o + rm.nq] += dt * z[1:]
+            p = self._o_payload
+            y_new[p + _K :] += dt * k1[p + _K :]
+            y_new[p : p + _K] += dt * y_new[p + _K :]
+        return self._unpack(t + dt, y_new, att)
+
+    # ------------------------------------------------------------------ energy and power
+    def energy(self, state: PlantState) -> Energy:
+        """Kinetic ``½Σζᵀ M_r ζ + ½V_oᵀ M_o V_o`` and potential energy (Pinocchio's plus
+        ``m g z`` of the object) of the whole system."""
+        y = self._pack(state)
+        kin = 0.0
+        pot = 0.0
+        for o, rm in zip(self._offsets, self._models, strict=True):
+            rm.set_state(y[o : o + rm.nq], y[o + rm.nq : o + rm.nq + rm.n])
+            kin += float(pin.computeKineticEnergy(rm.model, rm.data, rm._q, rm._v))
+            pot += float(pin.computePotentialEnergy(rm.model, rm.data, rm._q))
+        V = np.asarray(state.V_o, dtype=float)
+        kin += 0.5 * float(np.sum(self._M_o * V * V))
+        pot += self.payload.inertia.mass * self.gravity * float(state.X_o[2])
+        return Energy(kin, pot)
+
+    def actuator_power(self, state: PlantState, tau: Sequence[ArrayLike]) -> float:
+        """Power ``Σ_i ζ_iᵀ Bᵀ τ_i`` of the (saturated) actuators, W."""
+        U = self._inputs(tau)
+        return float(sum(float(np.dot(z, U[i, : len(z)])) for i, z in enumerate(state.zeta)))
+
+    # ------------------------------------------------------------------ constraint reports
+    def grasp_residual(self, state: PlantState) -> FloatArray:
+        """(N, 4): robot grasp-frame pose minus the object's grasp pose (yaw wrapped to [−π, π));
+        zero rows for released grasps."""
+        X = np.asarray(state.X_o, dtype=float)
+        _, poses, _ = self._object_geometry(X, np.zeros(_K))
+        res = np.zeros((self.n_robots, _K))
+        for i in range(self.n_robots):
+            if state.attached[i]:
+                res[i] = self.grasp_pose(i, state.q[i]) - poses[i]
+                res[i, 3] = float(wrap_angle(res[i, 3]))
+        return res
+
+    def grasp_velocity_error(self, state: PlantState) -> FloatArray:
+        """(N, 4): ``J_i ζ_i − W_iᵀ V_o`` per attached grasp (zero rows for released ones)."""
+        X = np.asarray(state.X_o, dtype=float)
+        V = np.asarray(state.V_o, dtype=float)
+        _, _, vel_o = self._object_geometry(X, V)
+        err = np.zeros((self.n_robots, _K))
+        for i in range(self.n_robots):
+            if state.attached[i]:
+                err[i] = self.grasp_jacobian(i, state.q[i]) @ state.zeta[i] - vel_o[i]
+        return err
+
+    def lateral_velocities(self, state: PlantState) -> FloatArray:
+        """(N,) lateral velocity of each platform frame's origin, read from Pinocchio's joint
+        velocity (exactly zero by construction of S)."""
+        out = np.empty(self.n_robots)
+        for i, rm in enumerate(self._models):
+            rm.set_state(np.asarray(state.q[i], float), np.asarray(state.zeta[i], float))
+            pin.forwardKinematics(rm.model, rm.data, rm._q, rm._v)
+            out[i] = rm.data.v[1].linear[1]
+        return out
+
+    # ------------------------------------------------------------------ grasp events
+    def release(self, state: PlantState, i: int) -> PlantState:
+        """The same state with grasp i released (its constraint rows leave the KKT system)."""
+        self._robot(i)
+        att = list(state.attached)
+        att[int(i)] = False
+        return replace(state, attached=tuple(att))
+
+    def attach(self, state: PlantState, i: int, tolerance: float = 5e-3) -> PlantState:
+        """Attach grasp i as a plastic impact.
+
+        The velocities are projected, in the kinetic-energy metric, onto the constraint of every
+        attached grasp (including i); the remaining pose error is removed by the Baumgarte terms.
+
+        Raises
+        ------
+        ConfigError
+            If robot i's grasp frame is farther than ``tolerance`` (m for the position, rad for
+            the yaw) from the object's grasp i.
+        """
+        self._robot(i)
+        att = list(state.attached)
+        att[int(i)] = True
+        new = replace(state, attached=tuple(att))
+        res = self.grasp_residual(new)[int(i)]
+        err = max(float(np.linalg.norm(res[:3])), abs(float(res[3])))
+        if not err <= tolerance:
+            raise ConfigError(
+                f"attach: robot {self.robots[int(i)].name!r}'s grasp frame is {err:.3g} "
+                f"(m or rad) from grasp {i}; allowed tolerance {tolerance:g}"
+            )
+        return self.project_velocities(new)
+
+    def project_velocities(self, state: PlantState) -> PlantState:
+        """Velocities projected onto the attached grasps' velocity constraints in the
+        kinetic-energy metric H: ``vel⁺ = vel − H⁻¹Aᵀ (A H⁻¹ Aᵀ)⁻¹ A vel`` (a plastic impact;
+        it never raises the kinetic energy)."""
+        y = self._pack(state)
+        att = [i for i in range(self.n_robots) if state.attached[i]]
+        if not att:
+            return self._unpack(state.t, y, state.attached)
+        p = self._o_payload
+        X, V = y[p : p + _K], y[p + _K :]
+        r, _, vel_o = self._object_geometry(X, V)
+        kk = _K * len(att)
+        G = np.zeros((kk, kk))
+        W = np.zeros((_K, kk))
+        err = np.empty(kk)
+        MJ: list[FloatArray] = []
+        for n, i in enumerate(att):
+            rm, o = self._models[i], self._offsets[i]
+            q, z = y[o : o + rm.nq], y[o + rm.nq : o + rm.nq + rm.n]
+            M_r, _, J, *_ = rm.terms(q, z)
+            MiJt = np.asarray(np.linalg.solve(M_r, J.T), dtype=np.float64)
+            sl = slice(_K * n, _K * n + _K)
+            G[sl, sl] = J @ MiJt
+            err[sl] = J @ z - vel_o[i]
+            MJ.append(MiJt)
+            c = _K * n
+            W[0, c] = W[1, c + 1] = W[2, c + 2] = W[3, c + 3] = 1.0
+            W[3, c] = -r[i, 1]
+            W[3, c + 1] = r[i, 0]
+        minv = 1.0 / self._M_o
+        G += (W.T * minv) @ W
+        lam = self._solve_constraint(G, err, state.t)
+        for n, i in enumerate(att):
+            rm, o = self._models[i], self._offsets[i]
+            y[o + rm.nq : o + rm.nq + rm.n] -= MJ[n] @ lam[_K * n : _K * n + _K]
+        # Object row of A is −W_iᵀ, so H⁻¹Aᵀλ on the object is −M_o⁻¹ W λ.
+        y[p + _K :] += minv * (W @ lam)
+        return self._unpack(state.t, y, state.attached)
+
+    # ------------------------------------------------------------------ measurement
+    def measure(self, state: PlantState, tau: Sequence[ArrayLike] | None = None) -> Measurement:
+        """What a controller may measure; grasp wrenches are filled when ``tau`` is given."""
+        wrenches = None if tau is None else self.forward_dynamics(state, tau).grasp_wrenches
+        return Measurement(
+            t=state.t,
+            q=tuple(np.array(qi, dtype=float) for qi in state.q),
+            zeta=tuple(np.array(zi, dtype=float) for zi in state.zeta),
+            X_o=np.array(state.X_o, dtype=float),
+            V_o=np.array(state.V_o, dtype=float),
+            grasp_wrenches=wrenches,
+        )
