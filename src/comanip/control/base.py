@@ -1,0 +1,303 @@
+r"""The controller protocol, its diagnostics, and the parameter estimates a controller starts from.
+
+A controller is driven only through :class:`Controller`: ``reset(measurement)`` once, then
+``step(t, measurement) -> Command`` at its control period (zero-order hold), with
+``diagnostics()`` describing the last step. It keeps its own state (the estimates θ̂) and reads
+nothing global, so any simulator or robot can drive it.
+
+A VDC controller knows the geometry of the robots and of the payload (their descriptions) and
+nothing of their true inertias: the initial estimates, the bounds and the adaptation gains are
+given explicitly as :class:`BodyEstimate` s. :func:`default_estimates` builds DESIGN §5's choices
+(θ̂(0) = 0.5 θ, bounds ``[min(0.1θ, 3θ) - 0.05, max(0.1θ, 3θ) + 0.05]``, ρ = 10) from the true
+inertias -- a helper for scenario builders and tests, never called by a controller.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from comanip.adaptation import ParameterBounds, parameter_bounds
+from comanip.errors import ConfigError, DimensionError
+from comanip.payload import Payload
+from comanip.rigid_body import N_PARAMETERS
+from comanip.robots.description import MobileManipulator
+from comanip.signals import Command, Measurement
+
+__all__ = [
+    "BodyEstimate",
+    "Controller",
+    "ControllerDiagnostics",
+    "TruthEstimates",
+    "default_estimates",
+    "estimates_from_truth",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class Controller(Protocol):
+    """What every comanip controller offers (and all a simulator may use)."""
+
+    @property
+    def period(self) -> float:
+        """Control period, s; the command is held constant over it (zero-order hold)."""
+        ...
+
+    def reset(self, measurement: Measurement) -> None:
+        """Return to the initial estimates and forget the past; check the measurement's shapes."""
+        ...
+
+    def step(self, t: float, measurement: Measurement) -> Command:
+        """The actuator command for time t from the measurement taken at t."""
+        ...
+
+    def diagnostics(self) -> ControllerDiagnostics:
+        """Internal quantities of the last :meth:`step`."""
+        ...
+
+
+@dataclass(frozen=True)
+class ControllerDiagnostics:
+    """Internal quantities of one control step.
+
+    Attributes
+    ----------
+    theta_hat_object : ndarray, shape (13,)
+        Object estimate θ̂_o USED for this step's command (the adaptation update made at the end
+        of the step shows in the next step's diagnostics).
+    theta_hat_bodies : tuple of ndarray
+        Per robot, shape (1 + n, 13): platform, links 1..n; the estimates used for this step.
+    V_o_r : ndarray, shape (k,)
+        Required object velocity (paper eq. 9), world-aligned.
+    f_d : ndarray, shape (N, k)
+        Desired grasp wrenches ``W⁺ F_o_r + f_int`` (paper eq. 8): what each robot is to apply
+        to the object, world-aligned at the grasp point.
+    s : ndarray, shape (N, k)
+        Grasp velocity errors ``s_i = W_i^T V_o_r - J_i ζ_i``.
+    power_flows : tuple of ndarray
+        Per robot, shape (n + 2, 2): the virtual power ``(V_r - V)^T (F_r - F)`` (DESIGN §2) at
+        every cut -- row 0 the wheels/ground cut of the platform, rows 1..n the joints, row n + 1
+        the grasp -- seen from the parent (column 0) and from the child (column 1) side. See
+        :func:`comanip.control.recursion.cut_power_flows` for the exact definition and for how
+        the actual cut forces F are reconstructed at run time. Empty arrays for a controller that
+        has no VDC recursion.
+    zeta_r : tuple of ndarray
+        Per robot, the required reduced velocity ζ_r (empty for a non-VDC controller).
+    t : float
+        Time of the step, s.
+    """
+
+    theta_hat_object: FloatArray
+    theta_hat_bodies: tuple[FloatArray, ...]
+    V_o_r: FloatArray
+    f_d: FloatArray
+    s: FloatArray
+    power_flows: tuple[FloatArray, ...]
+    zeta_r: tuple[FloatArray, ...] = ()
+    t: float = float("nan")
+
+
+def _float_array(value: ArrayLike, name: str) -> FloatArray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{name} must be numeric, got {value!r}") from exc
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class BodyEstimate:
+    """Initial estimate, bounds and adaptation gain of one body's 13 parameters (DESIGN §2).
+
+    Parameters
+    ----------
+    theta0 : array_like, shape (13,)
+        Initial estimate θ̂(0), inside ``bounds``.
+    bounds : ParameterBounds
+        Element-wise projection bounds (13 entries); the true θ must lie inside them for the
+        stability argument.
+    rho : float or array_like, shape (13,)
+        Adaptation gains ρ >= 0 (0: this body does not adapt).
+
+    Raises
+    ------
+    ConfigError, DimensionError
+        If a value has the wrong shape, is not finite, or θ̂(0) lies outside the bounds.
+    """
+
+    theta0: FloatArray
+    bounds: ParameterBounds
+    rho: float | FloatArray = 10.0
+
+    def __post_init__(self) -> None:
+        th = _float_array(self.theta0, "BodyEstimate.theta0")
+        if th.shape != (N_PARAMETERS,):
+            raise DimensionError(f"BodyEstimate.theta0 must have shape (13,), got {th.shape}")
+        if not isinstance(self.bounds, ParameterBounds):
+            raise ConfigError(
+                f"BodyEstimate.bounds must be a ParameterBounds, got {type(self.bounds).__name__}"
+            )
+        if self.bounds.lower.shape != (N_PARAMETERS,):
+            raise DimensionError(
+                f"BodyEstimate.bounds must have 13 entries, got {self.bounds.lower.shape}"
+            )
+        outside = np.flatnonzero((th < self.bounds.lower) | (th > self.bounds.upper))
+        if outside.size:
+            j = int(outside[0])
+            raise ConfigError(
+                f"BodyEstimate.theta0[{j}] = {th[j]:.6g} lies outside its bounds "
+                f"[{self.bounds.lower[j]:.6g}, {self.bounds.upper[j]:.6g}]"
+            )
+        rho = _float_array(self.rho, "BodyEstimate.rho")
+        if rho.shape not in ((), (N_PARAMETERS,)):
+            raise DimensionError(
+                f"BodyEstimate.rho must be a scalar or have shape (13,), got {rho.shape}"
+            )
+        if np.any(rho < 0.0):
+            raise ConfigError(f"BodyEstimate.rho must be >= 0, got {rho.tolist()}")
+        th.setflags(write=False)
+        object.__setattr__(self, "theta0", th)
+        if rho.shape == ():
+            object.__setattr__(self, "rho", float(rho))
+        else:
+            rho.setflags(write=False)
+            object.__setattr__(self, "rho", rho)
+
+    def rho_vector(self) -> FloatArray:
+        """ρ as a (13,) array."""
+        return np.broadcast_to(np.asarray(self.rho, dtype=float), (N_PARAMETERS,)).copy()
+
+    def with_rho(self, rho: float | ArrayLike) -> BodyEstimate:
+        """The same estimate with another adaptation gain."""
+        value: float | FloatArray = rho if isinstance(rho, float) else np.asarray(rho, float)
+        return BodyEstimate(self.theta0, self.bounds, value)
+
+    def with_theta0(self, theta0: ArrayLike) -> BodyEstimate:
+        """The same bounds and gain from another initial estimate."""
+        return BodyEstimate(np.asarray(theta0, dtype=float), self.bounds, self.rho)
+
+
+@dataclass(frozen=True)
+class TruthEstimates:
+    """The true parameter vectors, for ``default_estimates`` and the ``oracle`` baseline only.
+
+    Attributes
+    ----------
+    theta_object : ndarray, shape (13,)
+    theta_bodies : tuple of ndarray
+        Per robot, shape (1 + n, 13): platform, links 1..n.
+    """
+
+    theta_object: FloatArray
+    theta_bodies: tuple[FloatArray, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        tho = _float_array(self.theta_object, "TruthEstimates.theta_object")
+        if tho.shape != (N_PARAMETERS,):
+            raise DimensionError(
+                f"TruthEstimates.theta_object must have shape (13,), got {tho.shape}"
+            )
+        bodies = []
+        for i, th in enumerate(self.theta_bodies):
+            arr = _float_array(th, f"TruthEstimates.theta_bodies[{i}]")
+            if arr.ndim != 2 or arr.shape[1] != N_PARAMETERS:
+                raise DimensionError(
+                    f"TruthEstimates.theta_bodies[{i}] must have shape (n_bodies, 13), "
+                    f"got {arr.shape}"
+                )
+            arr.setflags(write=False)
+            bodies.append(arr)
+        tho.setflags(write=False)
+        object.__setattr__(self, "theta_object", tho)
+        object.__setattr__(self, "theta_bodies", tuple(bodies))
+
+    @staticmethod
+    def from_models(robots: Sequence[MobileManipulator], payload: Payload) -> TruthEstimates:
+        """Read the true θ of every body from the descriptions (scenario builders, tests)."""
+        return TruthEstimates(
+            payload.inertia.theta(),
+            tuple(np.array([b.theta() for b in r.body_inertias()]) for r in robots),
+        )
+
+    def check_against(self, robots: Sequence[MobileManipulator]) -> None:
+        """Raise ConfigError unless there is one (1 + n, 13) array per robot."""
+        if len(self.theta_bodies) != len(robots):
+            raise ConfigError(
+                f"truth: theta_bodies has {len(self.theta_bodies)} entries, "
+                f"expected one per robot ({len(robots)})"
+            )
+        for i, (th, robot) in enumerate(zip(self.theta_bodies, robots, strict=True)):
+            if th.shape != (robot.n_bodies, N_PARAMETERS):
+                raise ConfigError(
+                    f"truth: theta_bodies[{i}] has shape {th.shape}, robot {robot.name!r} "
+                    f"needs ({robot.n_bodies}, 13)"
+                )
+
+
+def _estimate(
+    theta: FloatArray, factor: float, rho: float, low: float, high: float, margin: float
+) -> BodyEstimate:
+    bounds = parameter_bounds(theta, low, high, margin)
+    return BodyEstimate(factor * theta, bounds, rho)
+
+
+def estimates_from_truth(
+    truth: TruthEstimates,
+    initial_factor: float = 0.5,
+    rho: float = 10.0,
+    low: float = 0.1,
+    high: float = 3.0,
+    margin: float = 0.05,
+) -> tuple[BodyEstimate, tuple[tuple[BodyEstimate, ...], ...]]:
+    """DESIGN §5's estimates from the true parameter vectors (see :func:`default_estimates`)."""
+    if not (np.isfinite(initial_factor) and low <= initial_factor <= high):
+        raise ConfigError(
+            f"initial_factor must lie in [low, high] = [{low}, {high}] so that θ̂(0) is inside "
+            f"the bounds, got {initial_factor}"
+        )
+    if not (np.isfinite(rho) and rho >= 0.0):
+        raise ConfigError(f"rho must be >= 0 and finite, got {rho}")
+    obj = _estimate(truth.theta_object, initial_factor, rho, low, high, margin)
+    bodies = tuple(
+        tuple(_estimate(th, initial_factor, rho, low, high, margin) for th in robot_theta)
+        for robot_theta in truth.theta_bodies
+    )
+    return obj, bodies
+
+
+def default_estimates(
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    initial_factor: float = 0.5,
+    rho: float = 10.0,
+    low: float = 0.1,
+    high: float = 3.0,
+    margin: float = 0.05,
+) -> tuple[BodyEstimate, tuple[tuple[BodyEstimate, ...], ...]]:
+    """DESIGN §5's choices built from the TRUE inertias (for scenario builders, not controllers).
+
+    For the object and every body (platform, links) of every robot: ``θ̂(0) = initial_factor θ``,
+    bounds ``[min(low θ, high θ) - margin, max(low θ, high θ) + margin]`` element-wise
+    (:func:`comanip.adaptation.parameter_bounds`), adaptation gain ``ρ = rho``.
+
+    Returns
+    -------
+    (BodyEstimate, tuple of tuple of BodyEstimate)
+        The object's estimate, and per robot the estimates of (platform, link 1, ..., link n).
+
+    Raises
+    ------
+    ConfigError
+        If ``initial_factor`` is outside [low, high] (θ̂(0) would leave the bounds), ρ < 0, or
+        the bound factors are invalid.
+    """
+    return estimates_from_truth(
+        TruthEstimates.from_models(robots, payload), initial_factor, rho, low, high, margin
+    )

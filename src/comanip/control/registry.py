@@ -1,0 +1,409 @@
+r"""Controllers by name, built from a scenario's option table.
+
+``CONTROLLERS[name](robots, payload, trajectory, options, truth=None) -> Controller`` for
+``name`` in ``"paper"``, ``"zhu"``, ``"fixed"``, ``"oracle"``, ``"pd"``.
+
+``options`` holds
+
+* the scenario's controller table: the keys of :data:`CONTROLLER_OPTIONS` ``[name]`` (their
+  defaults are TOML-compatible values, from which a scenario loader can validate a table);
+* optionally ``estimates`` -- ``(object BodyEstimate, per-robot tuples of BodyEstimate)`` as
+  built by :func:`~comanip.control.base.estimates_from_truth` -- used as given; without it the
+  estimates are built from the true parameters with the keys of :data:`ESTIMATE_OPTIONS`
+  (``initial_factor`` 0.5, ``rho`` 10, ``low`` 0.1, ``high`` 3.0, ``margin`` 0.05: DESIGN §5);
+  giving both is an error;
+* optionally ``truth`` (a :class:`~comanip.control.base.TruthEstimates`, when not passed as the
+  fifth argument), ``load_weights`` (α_i, one per robot, default equal) and ``f_int`` (internal
+  wrench setpoint, N rows of k, default 0).
+
+Any other key raises :class:`~comanip.errors.ConfigError` naming it and the allowed keys. The
+true parameters (argument, else ``options["truth"]``, else read from the descriptions -- the
+factory acts as a scenario builder here) serve only to build the default estimates and the
+``oracle``; no controller reads them afterwards.
+
+Table keys
+----------
+``paper``, ``fixed``, ``oracle``: ``period`` (s, 1e-3), ``lam`` (λ of eq. 9, 180), ``Gamma``
+(the diagonal of Γ_i: a number, k values for every robot, or N lists of k; default the paper's
+(200, 200, 200, 200)), ``max_condition`` (largest accepted condition number of a task Jacobian,
+1e8), ``gravity`` (9.81). ``fixed`` ignores ρ (no adaptation); ``oracle`` ignores θ̂(0) and ρ.
+
+``zhu``: ``period``, ``lam``, ``max_condition``, ``gravity`` as above; ``K_object`` (a number or
+6 values: the diagonal of K_o on the object's body-frame velocity error, default 200),
+``K_body`` (a number or 6 values for every body of every robot, default 200),
+``joint_damping`` (a number, or one value per reduced velocity coordinate (v, ω, q̇_1..n) or N
+such lists; default 50). Why these defaults: K_o and K_B at 200 match the paper's Γ = 200 in
+units (N/(m/s), N·m/(rad/s)), so ``paper`` and ``zhu`` differ only in WHERE the feedback acts; a
+joint damping of 50 damps the platform's heading (which no grasp-level term sees) without
+dominating; all keep ``gain · T / inertia`` far below 1 at T = 1 ms for the reference robot (the
+lightest direction, link 2 about joint 2, has 1.25 kg·m²), so the zero-order hold is harmless.
+
+``pd``: ``period``, ``gravity``; ``Kp`` (a number or k values, default 5e4: N/m on x, y, z and
+N·m/rad on yaw), ``Kd`` (default 600). Its gravity model and the object's weight share use the
+initial estimates θ̂(0) (default 0.5 θ_true, the adaptive controller's starting point). Why these
+gains: the gravity model is off by half the link and object weights, about 5 N at each grasp;
+Kp = 5e4 N/m keeps the resulting steady-state error near 1e-4 m, DESIGN §6's scale; Kd = 600
+damps critically an effective mass of about 1.8 kg (link 2 about joint 2 plus half the object:
+2 √(Kp m)), and Kd T / m ≈ 0.3 keeps the zero-order hold stable.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from comanip.control.base import (
+    BodyEstimate,
+    Controller,
+    TruthEstimates,
+    estimates_from_truth,
+)
+from comanip.control.baselines import GraspPD, PDSettings, make_fixed, make_oracle
+from comanip.control.vdc import PaperVDC, VDCSettings, ZhuSettings, ZhuVDC
+from comanip.errors import ConfigError
+from comanip.payload import Payload
+from comanip.robots.description import MobileManipulator
+from comanip.spatial import GRAVITY
+from comanip.trajectories import Trajectory
+
+__all__ = [
+    "CONTROLLERS",
+    "CONTROLLER_DEFAULTS",
+    "CONTROLLER_DESCRIPTIONS",
+    "CONTROLLER_OPTIONS",
+    "ESTIMATE_OPTIONS",
+    "EXTRA_OPTIONS",
+    "ControllerFactory",
+    "make_controller",
+]
+
+FloatArray = NDArray[np.float64]
+
+ControllerFactory = Callable[
+    [Sequence[MobileManipulator], Payload, Trajectory, Mapping[str, Any], TruthEstimates | None],
+    Controller,
+]
+
+_VDC_TABLE: dict[str, Any] = {
+    "period": 1e-3,
+    "lam": 180.0,
+    "Gamma": [200.0, 200.0, 200.0, 200.0],
+    "max_condition": 1e8,
+    "gravity": GRAVITY,
+}
+
+CONTROLLER_OPTIONS: dict[str, dict[str, Any]] = {
+    "paper": dict(_VDC_TABLE),
+    "fixed": dict(_VDC_TABLE),
+    "oracle": dict(_VDC_TABLE),
+    "zhu": {
+        "period": 1e-3,
+        "lam": 180.0,
+        "K_object": [200.0] * 6,
+        "K_body": [200.0] * 6,
+        "joint_damping": 50.0,
+        "max_condition": 1e8,
+        "gravity": GRAVITY,
+    },
+    "pd": {
+        "period": 1e-3,
+        "Kp": [5e4, 5e4, 5e4, 5e4],
+        "Kd": [600.0, 600.0, 600.0, 600.0],
+        "gravity": GRAVITY,
+    },
+}
+"""Scenario-table keys of every controller and their defaults (TOML-compatible values)."""
+
+CONTROLLER_DEFAULTS = CONTROLLER_OPTIONS
+"""Alias of :data:`CONTROLLER_OPTIONS`."""
+
+ESTIMATE_OPTIONS: dict[str, float] = {
+    "initial_factor": 0.5,
+    "rho": 10.0,
+    "low": 0.1,
+    "high": 3.0,
+    "margin": 0.05,
+}
+"""Keys that build DESIGN §5's estimates from ``truth`` when ``options`` has no ``estimates``."""
+
+EXTRA_OPTIONS: tuple[str, ...] = ("estimates", "truth", "load_weights", "f_int")
+"""Keys a factory accepts besides the table and estimate keys (set by a scenario builder)."""
+
+CONTROLLER_DESCRIPTIONS: dict[str, str] = {
+    "paper": "adaptive VDC of Brahmi et al. 2013, corrected (grasp-level Γ, projected adaptation)",
+    "zhu": "Zhu's classic adaptive VDC: per-body K_B feedback and joint damping",
+    "fixed": "the paper's VDC with adaptation off at the initial estimates",
+    "oracle": "the paper's VDC at the true parameters, no adaptation",
+    "pd": "grasp-level PD plus gravity compensation with the initial estimates",
+}
+"""One line per controller (``comanip list``)."""
+
+
+def _merged(name: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    allowed = {**CONTROLLER_OPTIONS[name], **ESTIMATE_OPTIONS, **dict.fromkeys(EXTRA_OPTIONS)}
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ConfigError(
+            f"controller {name!r}: unknown option {unknown[0]!r} (value {options[unknown[0]]!r});"
+            f" allowed keys: {', '.join(sorted(allowed))}"
+        )
+    if options.get("estimates") is not None:
+        clash = sorted(set(options) & set(ESTIMATE_OPTIONS))
+        if clash:
+            raise ConfigError(
+                f"controller {name!r}: option {clash[0]!r} conflicts with 'estimates' (explicit "
+                "estimates are used as given); pass one or the other"
+            )
+    return {**allowed, **options}
+
+
+def _number(opts: Mapping[str, Any], key: str, name: str) -> float:
+    value = opts[key]
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ConfigError(f"controller {name!r}: option {key!r} must be a number, got {value!r}")
+    return float(value)
+
+
+def _array(value: Any, key: str, name: str) -> FloatArray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(
+            f"controller {name!r}: option {key!r} must be numeric, got {value!r}"
+        ) from exc
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"controller {name!r}: option {key!r} must be finite, got {value!r}")
+    return arr
+
+
+def _per_robot(value: Any, key: str, name: str, sizes: Sequence[int]) -> tuple[FloatArray, ...]:
+    """A number, one vector for every robot, or one vector per robot."""
+    arr = _array(value, key, name)
+    N = len(sizes)
+    if arr.ndim == 0:
+        return tuple(np.full(n, float(arr)) for n in sizes)
+    if arr.ndim == 1 and all(arr.shape == (n,) for n in sizes):
+        return tuple(arr.copy() for _ in sizes)
+    if arr.ndim == 2 and arr.shape[0] == N and all(arr.shape[1] == n for n in sizes):
+        return tuple(row.copy() for row in arr)
+    raise ConfigError(
+        f"controller {name!r}: option {key!r} must be a number, a list of {sizes[0]} values or "
+        f"{N} such lists (one per robot), got shape {arr.shape}"
+    )
+
+
+def _vector(value: Any, key: str, name: str, size: int) -> FloatArray:
+    arr = _array(value, key, name)
+    if arr.ndim == 0:
+        return np.full(size, float(arr))
+    if arr.shape == (size,):
+        return arr
+    raise ConfigError(
+        f"controller {name!r}: option {key!r} must be a number or {size} values, got shape "
+        f"{arr.shape}"
+    )
+
+
+def _optional(opts: Mapping[str, Any], key: str, name: str) -> FloatArray | None:
+    value = opts[key]
+    return None if value is None else _array(value, key, name)
+
+
+def _truth(
+    opts: Mapping[str, Any],
+    truth: TruthEstimates | None,
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+) -> TruthEstimates:
+    """The true parameters: the argument, else ``options["truth"]``, else the descriptions."""
+    if truth is None:
+        truth = opts.get("truth")
+    if truth is None:
+        truth = TruthEstimates.from_models(robots, payload)
+    if not isinstance(truth, TruthEstimates):
+        raise ConfigError(f"truth must be a TruthEstimates, got {type(truth).__name__}")
+    truth.check_against(robots)
+    return truth
+
+
+def _estimates(
+    opts: Mapping[str, Any],
+    name: str,
+    truth: TruthEstimates | None,
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+) -> tuple[BodyEstimate, tuple[tuple[BodyEstimate, ...], ...]]:
+    given = opts.get("estimates")
+    if given is not None:
+        try:
+            obj, bodies = given
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(
+                f"controller {name!r}: option 'estimates' must be (object BodyEstimate, per-robot "
+                f"tuples of BodyEstimate), got {type(given).__name__}"
+            ) from exc
+        return obj, tuple(tuple(b) for b in bodies)
+    try:
+        return estimates_from_truth(
+            _truth(opts, truth, robots, payload),
+            initial_factor=_number(opts, "initial_factor", name),
+            rho=_number(opts, "rho", name),
+            low=_number(opts, "low", name),
+            high=_number(opts, "high", name),
+            margin=_number(opts, "margin", name),
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"controller {name!r}: {exc}") from exc
+
+
+def _vdc_settings(
+    name: str,
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    options: Mapping[str, Any],
+    truth: TruthEstimates | None,
+) -> VDCSettings:
+    opts = _merged(name, options)
+    obj, bodies = _estimates(opts, name, truth, robots, payload)
+    k = payload.task_dim
+    return VDCSettings(
+        period=_number(opts, "period", name),
+        lam=_number(opts, "lam", name),
+        Gamma=_per_robot(opts["Gamma"], "Gamma", name, [k] * len(robots)),
+        object_estimate=obj,
+        body_estimates=bodies,
+        load_weights=_optional(opts, "load_weights", name),
+        f_int=_optional(opts, "f_int", name),
+        adapt=True,
+        max_condition=_number(opts, "max_condition", name),
+        gravity=_number(opts, "gravity", name),
+    )
+
+
+def _paper(
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    trajectory: Trajectory,
+    options: Mapping[str, Any],
+    truth: TruthEstimates | None = None,
+) -> Controller:
+    """``paper``: :class:`PaperVDC` (keys: module docstring)."""
+    return PaperVDC(
+        robots, payload, trajectory, _vdc_settings("paper", robots, payload, options, truth)
+    )
+
+
+def _fixed(
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    trajectory: Trajectory,
+    options: Mapping[str, Any],
+    truth: TruthEstimates | None = None,
+) -> Controller:
+    """``fixed``: PaperVDC without adaptation at θ̂(0) (:func:`make_fixed`)."""
+    return make_fixed(
+        robots, payload, trajectory, _vdc_settings("fixed", robots, payload, options, truth)
+    )
+
+
+def _oracle(
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    trajectory: Trajectory,
+    options: Mapping[str, Any],
+    truth: TruthEstimates | None = None,
+) -> Controller:
+    """``oracle``: PaperVDC at the true parameters, no adaptation (:func:`make_oracle`)."""
+    settings = _vdc_settings("oracle", robots, payload, options, truth)
+    opts = _merged("oracle", options)
+    return make_oracle(robots, payload, trajectory, settings, _truth(opts, truth, robots, payload))
+
+
+def _zhu(
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    trajectory: Trajectory,
+    options: Mapping[str, Any],
+    truth: TruthEstimates | None = None,
+) -> Controller:
+    """``zhu``: :class:`ZhuVDC` (keys: module docstring)."""
+    name = "zhu"
+    opts = _merged(name, options)
+    obj, bodies = _estimates(opts, name, truth, robots, payload)
+    K_body = _vector(opts["K_body"], "K_body", name, 6)
+    settings = ZhuSettings(
+        period=_number(opts, "period", name),
+        lam=_number(opts, "lam", name),
+        object_estimate=obj,
+        body_estimates=bodies,
+        K_object=_vector(opts["K_object"], "K_object", name, 6),
+        K_bodies=tuple(np.tile(K_body, (r.n_bodies, 1)) for r in robots),
+        joint_damping=_per_robot(
+            opts["joint_damping"], "joint_damping", name, [r.n_dof for r in robots]
+        ),
+        load_weights=_optional(opts, "load_weights", name),
+        f_int=_optional(opts, "f_int", name),
+        adapt=True,
+        max_condition=_number(opts, "max_condition", name),
+        gravity=_number(opts, "gravity", name),
+    )
+    return ZhuVDC(robots, payload, trajectory, settings)
+
+
+def _pd(
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    trajectory: Trajectory,
+    options: Mapping[str, Any],
+    truth: TruthEstimates | None = None,
+) -> Controller:
+    """``pd``: :class:`GraspPD` (keys: module docstring)."""
+    name = "pd"
+    opts = _merged(name, options)
+    obj, bodies = _estimates(opts, name, truth, robots, payload)
+    k = payload.task_dim
+    settings = PDSettings(
+        period=_number(opts, "period", name),
+        Kp=_vector(opts["Kp"], "Kp", name, k),
+        Kd=_vector(opts["Kd"], "Kd", name, k),
+        object_theta=obj.theta0,
+        body_thetas=tuple(np.array([e.theta0 for e in robot]) for robot in bodies),
+        load_weights=_optional(opts, "load_weights", name),
+        gravity=_number(opts, "gravity", name),
+    )
+    return GraspPD(robots, payload, trajectory, settings)
+
+
+CONTROLLERS: dict[str, ControllerFactory] = {
+    "paper": _paper,
+    "zhu": _zhu,
+    "fixed": _fixed,
+    "oracle": _oracle,
+    "pd": _pd,
+}
+"""Controller factories by name: ``factory(robots, payload, trajectory, options, truth)``."""
+
+
+def make_controller(
+    name: str,
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    trajectory: Trajectory,
+    options: Mapping[str, Any] | None = None,
+    truth: TruthEstimates | None = None,
+) -> Controller:
+    """Build a controller by name; ``truth`` defaults to the descriptions' true inertias.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name (the message lists the known ones) or option.
+    """
+    if name not in CONTROLLERS:
+        raise ConfigError(
+            f"unknown controller {name!r}; known controllers: {', '.join(sorted(CONTROLLERS))}"
+        )
+    return CONTROLLERS[name](robots, payload, trajectory, dict(options or {}), truth)

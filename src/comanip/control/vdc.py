@@ -1,0 +1,837 @@
+r"""The adaptive VDC of Brahmi et al. 2013 (corrected, DESIGN §5) and Zhu's classic VDC.
+
+Both controllers run the same recursions (:mod:`comanip.control.recursion`) every control
+period; they differ only in where the velocity feedback enters:
+
+* :class:`PaperVDC` -- one grasp-level gain per robot: the tip load is ``f_d,i + Γ_i s_i`` with
+  ``s_i = W_i^T V_o_r - J_i ζ_i`` (paper eq. 23 with the sign of the feedback corrected: the
+  printed ``- Γ s`` destabilises with ``s = V_r - V``), every body's required net force is the
+  pure model ``F*_r = Y θ̂``.
+* :class:`ZhuVDC` -- Zhu et al. 1997: per-body ``F*_r = Y θ̂ + K_B (V_r - V)`` (the object too,
+  with K_o), the tip load ``f_d,i`` alone, and joint-level damping ``u_j += k_j (ζ_r,j - ζ_j)``
+  on the platform's (v, ω) and on every arm joint.
+
+One step (DESIGN §5), with ``(X_d, V_d, A_d) = trajectory.evaluate(t)``:
+
+1. ``V_o_r = V_d + λ (X_d - X_o)`` (eq. 9), ``dV_o_r = A_d + λ (V_d - V_o)``.
+2. The object as a 6-D VDC body: ``F*_O_r = Y_O θ̂_o [+ K_o (V_O_r - V_O)]`` (eq. 17), returned
+   world-aligned as the 4-D task wrench F_o_r.
+3. ``f_d = W⁺ F_o_r + f_int`` (eq. 8) with the weighted right inverse of the load weights α_i and
+   f_int projected onto the internal wrenches at the current pose.
+4. Per robot: ``V_g_r,i = W_i^T V_o_r`` (eq. 13), its derivative ``W_i^T dV_o_r +
+   (d/dt W_i^T) V_o_r``, ``ζ_r = J_i⁻¹ V_g_r``, ``dζ_r = J_i⁻¹ (dV_g_r - dJ_i ζ_r)``, the forward
+   recursion of V_r, dV_r (eq. 14) and ``F*_B_r = Y_B θ̂_B [+ K_B (V_B_r - V_B)]`` (eq. 19).
+5. The backward recursion from the tip (eq. 20, corrected) gives the joint torques, F_v and M_ω,
+   then the wheel torques (eq. 23).
+6. Adaptation, AFTER the command is computed: every body's estimate (object, platforms, links)
+   takes one step of the discrete saturated integrator
+   ``θ̂ ← clip(θ̂ + T ρ Y^T (V_r - V), lower, upper)`` (:func:`comanip.adaptation.projected_step`,
+   the projected law ``dθ̂/dt = ρ κ Y^T (V_r - V)`` of DESIGN §2) with T the control period. The
+   command at step k thus uses θ̂_k, and θ̂_{k+1} is ready for the next step.
+
+The controller knows the geometry (the descriptions) and reads no inertia from them: the
+estimates come in the settings (:class:`~comanip.control.base.BodyEstimate`).
+
+Implementation: the step is the batched form of :func:`comanip.control.recursion.vdc_recursion`
+(robots with the same number of joints stacked, every body's regressor in one product, one
+projected step for all estimates; :mod:`comanip.control._batch`), tested to give the same
+torques as that pure function from the step's own ζ_r, dζ_r, θ̂ and tip loads. The virtual power
+flows are computed on demand by :meth:`_VDCBase.diagnostics`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from comanip.adaptation import ParameterBounds, projected_step
+from comanip.control._batch import (
+    ChainBatch,
+    grasp_kinematics_4dof,
+    load_share_4dof,
+    regressor_batch,
+)
+from comanip.control.base import BodyEstimate, ControllerDiagnostics
+from comanip.control.recursion import (
+    backward_recursion,
+    body_gravity,
+    cut_power_flows,
+    generalized_forces,
+    object_required_velocity,
+    tip_wrench,
+)
+from comanip.errors import ConfigError, DimensionError, SingularityError
+from comanip.payload import Payload, internal_part
+from comanip.rigid_body import regressor
+from comanip.robots.description import MobileManipulator
+from comanip.robots.kinematics import chain_motion
+from comanip.signals import Command, Measurement
+from comanip.spatial import GRAVITY
+from comanip.trajectories import Trajectory
+
+__all__ = ["PaperVDC", "VDCSettings", "ZhuSettings", "ZhuVDC"]
+
+FloatArray = NDArray[np.float64]
+
+
+def _positive(value: float, name: str) -> float:
+    v = float(value)
+    if not (np.isfinite(v) and v > 0.0):
+        raise ConfigError(f"{name} must be > 0 and finite, got {value}")
+    return v
+
+
+def _nonneg_vectors(
+    values: Sequence[ArrayLike], name: str, length: int | None = None
+) -> tuple[FloatArray, ...]:
+    out = []
+    for i, g in enumerate(values):
+        arr = np.array(g, dtype=float)
+        if arr.ndim != 1 or (length is not None and arr.shape != (length,)):
+            want = f"({length},)" if length is not None else "1-D"
+            raise DimensionError(f"{name}[{i}] must have shape {want}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+            raise ConfigError(f"{name}[{i}] must be finite and >= 0, got {arr.tolist()}")
+        arr.setflags(write=False)
+        out.append(arr)
+    return tuple(out)
+
+
+def _optional_array(value: ArrayLike | None, name: str) -> FloatArray | None:
+    if value is None:
+        return None
+    arr = np.array(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_estimates(
+    object_estimate: BodyEstimate, body_estimates: Sequence[Sequence[BodyEstimate]]
+) -> tuple[tuple[BodyEstimate, ...], ...]:
+    if not isinstance(object_estimate, BodyEstimate):
+        raise ConfigError(
+            f"object_estimate must be a BodyEstimate, got {type(object_estimate).__name__}"
+        )
+    bodies = tuple(tuple(robot) for robot in body_estimates)
+    for i, robot in enumerate(bodies):
+        for j, est in enumerate(robot):
+            if not isinstance(est, BodyEstimate):
+                raise ConfigError(
+                    f"body_estimates[{i}][{j}] must be a BodyEstimate, got {type(est).__name__}"
+                )
+    return bodies
+
+
+@dataclass(frozen=True, kw_only=True)
+class VDCSettings:
+    """Settings of :class:`PaperVDC` (DESIGN §5). Estimates and bounds are explicit.
+
+    Parameters
+    ----------
+    period : float
+        Control period T, s (default 1 ms); also the adaptation's integration step.
+    lam : float
+        λ of eq. 9, 1/s (paper: 180).
+    Gamma : tuple of array_like
+        Per robot, the diagonal of Γ_i, shape (k,) (paper: (200, 200, 200, 200); N/(m/s) on the
+        force rows and N·m/(rad/s) on the yaw row).
+    object_estimate : BodyEstimate
+        θ̂_o(0), bounds and ρ of the object.
+    body_estimates : tuple of tuple of BodyEstimate
+        Per robot, (platform, link 1..n).
+    load_weights : array_like, shape (N,), optional
+        Load shares α_i > 0 of the weighted right inverse W⁺ (default equal: 1/N).
+    f_int : array_like, shape (N, k), optional
+        Internal-wrench setpoint (world-aligned grasp wrenches); its internal part at the current
+        pose is added to f_d (feed-forward only; default 0).
+    adapt : bool
+        False freezes every estimate at θ̂(0) (the ``fixed`` and ``oracle`` baselines).
+    max_condition : float
+        Largest accepted condition number of a task Jacobian J_i before SingularityError.
+    gravity : float
+        Gravity acceleration magnitude the controller assumes, m/s².
+    """
+
+    period: float = 1e-3
+    lam: float = 180.0
+    Gamma: tuple[FloatArray, ...]
+    object_estimate: BodyEstimate
+    body_estimates: tuple[tuple[BodyEstimate, ...], ...]
+    load_weights: FloatArray | None = None
+    f_int: FloatArray | None = None
+    adapt: bool = True
+    max_condition: float = 1e8
+    gravity: float = GRAVITY
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "period", _positive(self.period, "period"))
+        lam = float(self.lam)
+        if not (np.isfinite(lam) and lam >= 0.0):
+            raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
+        object.__setattr__(self, "lam", lam)
+        object.__setattr__(self, "Gamma", _nonneg_vectors(self.Gamma, "Gamma"))
+        object.__setattr__(
+            self, "body_estimates", _check_estimates(self.object_estimate, self.body_estimates)
+        )
+        object.__setattr__(self, "load_weights", _optional_array(self.load_weights, "load_weights"))
+        object.__setattr__(self, "f_int", _optional_array(self.f_int, "f_int"))
+        object.__setattr__(self, "max_condition", _positive(self.max_condition, "max_condition"))
+        object.__setattr__(self, "gravity", float(self.gravity))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ZhuSettings:
+    """Settings of :class:`ZhuVDC`: VDCSettings' estimates with per-body feedback gains.
+
+    Parameters
+    ----------
+    period, lam, object_estimate, body_estimates, load_weights, f_int, adapt, max_condition,
+    gravity
+        As in :class:`VDCSettings`.
+    K_object : array_like, shape (6,)
+        Diagonal of the object's K_o, acting on ``V_O_r - V_O`` in O (linear rows N/(m/s),
+        angular rows N·m/(rad/s); the roll/pitch rows never act in the 4-DoF task).
+    K_bodies : tuple of array_like
+        Per robot, shape (1 + n, 6): the diagonal of K_B of the platform and every link, acting
+        on ``V_B_r - V_B`` in the body frame.
+    joint_damping : tuple of array_like
+        Per robot, shape (2 + n,): k of ``u += k (ζ_r - ζ)`` for (v, ω, q̇_1..n), in N/(m/s),
+        N·m/(rad/s) and the joints' units.
+    """
+
+    period: float = 1e-3
+    lam: float = 180.0
+    object_estimate: BodyEstimate
+    body_estimates: tuple[tuple[BodyEstimate, ...], ...]
+    K_object: FloatArray
+    K_bodies: tuple[FloatArray, ...]
+    joint_damping: tuple[FloatArray, ...]
+    load_weights: FloatArray | None = None
+    f_int: FloatArray | None = None
+    adapt: bool = True
+    max_condition: float = 1e8
+    gravity: float = GRAVITY
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "period", _positive(self.period, "period"))
+        lam = float(self.lam)
+        if not (np.isfinite(lam) and lam >= 0.0):
+            raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
+        object.__setattr__(self, "lam", lam)
+        object.__setattr__(
+            self, "body_estimates", _check_estimates(self.object_estimate, self.body_estimates)
+        )
+        (K_o,) = _nonneg_vectors([self.K_object], "K_object", 6)
+        object.__setattr__(self, "K_object", K_o)
+        K_b = []
+        for i, K in enumerate(self.K_bodies):
+            arr = np.array(K, dtype=float)
+            if arr.ndim != 2 or arr.shape[1] != 6:
+                raise DimensionError(
+                    f"K_bodies[{i}] must have shape (n_bodies, 6), got {arr.shape}"
+                )
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+                raise ConfigError(f"K_bodies[{i}] must be finite and >= 0, got {arr.tolist()}")
+            arr.setflags(write=False)
+            K_b.append(arr)
+        object.__setattr__(self, "K_bodies", tuple(K_b))
+        object.__setattr__(
+            self, "joint_damping", _nonneg_vectors(self.joint_damping, "joint_damping")
+        )
+        object.__setattr__(self, "load_weights", _optional_array(self.load_weights, "load_weights"))
+        object.__setattr__(self, "f_int", _optional_array(self.f_int, "f_int"))
+        object.__setattr__(self, "max_condition", _positive(self.max_condition, "max_condition"))
+        object.__setattr__(self, "gravity", float(self.gravity))
+
+
+class _Group:
+    """Robots with the same number of joints, stacked: their indices, their ChainBatch, the
+    rows of their bodies in the flat estimate block; slices instead of index arrays where the
+    members are consecutive (the usual case), because slicing is several times cheaper."""
+
+    def __init__(
+        self,
+        idx: NDArray[np.intp],
+        batch: ChainBatch,
+        rows: NDArray[np.intp],
+        damp: FloatArray | None,
+    ) -> None:
+        self.idx, self.batch, self.rows, self.damp = idx, batch, rows, damp
+        self.G, self.nb = rows.shape
+        consecutive = bool(np.all(np.diff(idx) == 1))
+        self.sel: slice | NDArray[np.intp] = (
+            slice(int(idx[0]), int(idx[-1]) + 1) if consecutive else idx
+        )
+        flat = rows.ravel()
+        contiguous = bool(np.all(np.diff(flat) == 1))
+        self.rows_sel: slice | NDArray[np.intp] = (
+            slice(int(flat[0]), int(flat[-1]) + 1) if contiguous else flat
+        )
+
+    def put(self, buffer: FloatArray, value: FloatArray) -> None:
+        """Write (G, nb, w) per-body values into the flat (B, w) buffer."""
+        buffer[self.rows_sel] = value.reshape(self.G * self.nb, -1)
+
+    def take(self, flat: FloatArray) -> FloatArray:
+        """The (G, nb, w) rows of a flat (B, w) array."""
+        return flat[self.rows_sel].reshape(self.G, self.nb, -1)
+
+
+@dataclass
+class _GroupStep:
+    """Arrays of one group of robots at one step (rows follow ``idx``)."""
+
+    idx: NDArray[np.intp]
+    q: FloatArray
+    zeta: FloatArray
+    zeta_r: FloatArray
+    dzeta_r: FloatArray
+    J_i: FloatArray
+    tip: FloatArray
+    F_cut: FloatArray
+    u: FloatArray
+
+
+@dataclass
+class _StepRecord:
+    """What one step leaves behind for :meth:`_VDCBase.diagnostics` (computed lazily)."""
+
+    t: float
+    theta_hat: FloatArray  # (B, 13), the estimates used for the command
+    V_o_r: FloatArray
+    f_d: FloatArray
+    s: FloatArray
+    object_side_error: FloatArray  # (N, k): W_i^T (V_o_r - V_o)
+    groups: tuple[_GroupStep, ...]
+    dzeta_estimate: tuple[FloatArray, ...] | None
+    grasp_wrenches: FloatArray | None
+    diagnostics: ControllerDiagnostics | None = field(default=None)
+
+    def robot(self, i: int) -> tuple[_GroupStep, int]:
+        for grp in self.groups:
+            hit = np.flatnonzero(grp.idx == i)
+            if hit.size:
+                return grp, int(hit[0])
+        raise IndexError(i)
+
+
+class _VDCBase:
+    """The common VDC step; subclasses choose the feedback (see the module docstring)."""
+
+    def __init__(
+        self,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        trajectory: Trajectory,
+        *,
+        period: float,
+        lam: float,
+        object_estimate: BodyEstimate,
+        body_estimates: tuple[tuple[BodyEstimate, ...], ...],
+        load_weights: FloatArray | None,
+        f_int: FloatArray | None,
+        adapt: bool,
+        max_condition: float,
+        gravity: float,
+        Gamma: tuple[FloatArray, ...] | None,
+        K_object: FloatArray | None,
+        K_bodies: tuple[FloatArray, ...] | None,
+        joint_damping: tuple[FloatArray, ...] | None,
+    ) -> None:
+        self.robots: tuple[MobileManipulator, ...] = tuple(robots)
+        self.payload = payload
+        self.trajectory = trajectory
+        N = len(self.robots)
+        if payload.task_dim != 4:
+            raise ConfigError(
+                f"payload.task_dim = {payload.task_dim}: the VDC controllers implement the 4-DoF "
+                "task (x, y, z, yaw) only"
+            )
+        if payload.n_grasps != N or N == 0:
+            raise ConfigError(
+                f"robots: {N} given but the payload has {payload.n_grasps} grasps; one robot per "
+                "grasp is required"
+            )
+        k = payload.task_dim
+        self._k = k
+        self._N = N
+        for i, robot in enumerate(self.robots):
+            if robot.n_dof < k:
+                raise ConfigError(
+                    f"robot {i} ({robot.name!r}) has {robot.n_dof} velocity coordinates, fewer "
+                    f"than the {k}-D grasp task needs"
+                )
+        if len(body_estimates) != N:
+            raise ConfigError(
+                f"body_estimates has {len(body_estimates)} entries, expected one per robot ({N})"
+            )
+        for i, (est, robot) in enumerate(zip(body_estimates, self.robots, strict=True)):
+            if len(est) != robot.n_bodies:
+                raise ConfigError(
+                    f"body_estimates[{i}] has {len(est)} entries, robot {robot.name!r} has "
+                    f"{robot.n_bodies} bodies (platform and {robot.n_joints} links)"
+                )
+        self._period = float(period)
+        self.lam = float(lam)
+        self.adapt = bool(adapt)
+        self.max_condition = float(max_condition)
+        self.gravity = float(gravity)
+        if load_weights is not None:
+            if load_weights.shape != (N,):
+                raise ConfigError(
+                    f"load_weights must have one entry per robot ({N}), got shape "
+                    f"{load_weights.shape}"
+                )
+            if np.any(load_weights <= 0.0):
+                raise ConfigError(f"load_weights must be > 0, got {load_weights.tolist()}")
+        self.load_weights = load_weights
+        self._alpha = np.full(N, 1.0 / N) if load_weights is None else load_weights.copy()
+        if f_int is not None and f_int.shape != (N, k):
+            raise ConfigError(f"f_int must have shape ({N}, {k}), got {f_int.shape}")
+        self.f_int = f_int
+
+        # Estimates as one flat block: row 0 the object, then every robot's bodies. One regressor
+        # product and one projected step per control period serve all of them.
+        estimates = [object_estimate] + [e for robot in body_estimates for e in robot]
+        self._theta0 = np.array([e.theta0 for e in estimates])
+        self._bounds = ParameterBounds(
+            np.concatenate([e.bounds.lower for e in estimates]),
+            np.concatenate([e.bounds.upper for e in estimates]),
+        )
+        self._rho = np.concatenate([e.rho_vector() for e in estimates])
+        offsets = [1]
+        for robot in self.robots:
+            offsets.append(offsets[-1] + robot.n_bodies)
+        self._offsets = tuple(offsets)  # robot i's bodies are rows offsets[i]:offsets[i+1]
+        B = offsets[-1]
+
+        # Feedback of the two variants, checked against the robots once.
+        self._Gamma: FloatArray | None = None
+        if Gamma is not None:
+            if len(Gamma) != N or any(g.shape != (k,) for g in Gamma):
+                raise ConfigError(
+                    f"Gamma must hold one ({k},) diagonal per robot ({N}), got shapes "
+                    f"{[g.shape for g in Gamma]}"
+                )
+            self._Gamma = np.array(Gamma)
+        self._K_diag: FloatArray | None = None  # (B, 6): per-body diagonal K, row 0 the object
+        if K_object is not None or K_bodies is not None:
+            K_diag = np.zeros((B, 6))
+            if K_object is not None:
+                K_diag[0] = K_object
+            if K_bodies is not None:
+                if len(K_bodies) != N:
+                    raise ConfigError(
+                        f"K_bodies must hold one entry per robot ({N}), got {len(K_bodies)}"
+                    )
+                for i, (K, robot) in enumerate(zip(K_bodies, self.robots, strict=True)):
+                    if K.shape != (robot.n_bodies, 6):
+                        raise ConfigError(
+                            f"K_bodies[{i}] must have shape ({robot.n_bodies}, 6), got {K.shape}"
+                        )
+                    K_diag[offsets[i] : offsets[i + 1]] = K
+            self._K_diag = K_diag
+        self._damping: FloatArray | None = None
+        if joint_damping is not None:
+            if len(joint_damping) != N:
+                raise ConfigError(
+                    f"joint_damping must hold one entry per robot ({N}), got {len(joint_damping)}"
+                )
+            for i, (kd, robot) in enumerate(zip(joint_damping, self.robots, strict=True)):
+                if kd.shape != (robot.n_dof,):
+                    raise ConfigError(
+                        f"joint_damping[{i}] must have shape ({robot.n_dof},), got {kd.shape}"
+                    )
+        self._joint_damping = joint_damping
+
+        # Robots with the same number of joints are stacked into one ChainBatch.
+        by_n: dict[int, list[int]] = {}
+        for i, robot in enumerate(self.robots):
+            by_n.setdefault(robot.n_joints, []).append(i)
+        self._groups: list[_Group] = []
+        for members in by_n.values():
+            idx = np.array(members, dtype=np.intp)
+            batch = ChainBatch([self.robots[i] for i in members])
+            rows = np.array([np.arange(offsets[i], offsets[i + 1]) for i in members], dtype=np.intp)
+            damp = None if joint_damping is None else np.array([joint_damping[i] for i in members])
+            self._groups.append(_Group(idx, batch, rows, damp))
+        self._p_grasp = np.array([g.position for g in payload.grasps])
+        self._buffers = {
+            name: np.zeros((B, width))
+            for name, width in (("dV", 6), ("Vr", 6), ("V", 6), ("w", 3), ("g", 3))
+        }
+
+        self._theta_hat = self._theta0.copy()
+        self._last: _StepRecord | None = None
+        self._prev_zeta: tuple[FloatArray, ...] | None = None
+        self._prev_t: float | None = None
+
+    # ------------------------------------------------------------------ protocol
+    @property
+    def period(self) -> float:
+        """Control period, s."""
+        return self._period
+
+    @property
+    def theta_hat(self) -> FloatArray:
+        """Current estimates (object first, then every robot's bodies), shape (B, 13); a copy.
+
+        After a step these are the estimates for the NEXT step (the update is done)."""
+        return self._theta_hat.copy()
+
+    @property
+    def bounds(self) -> ParameterBounds:
+        """Projection bounds of the flattened estimates (``theta_hat.ravel()``)."""
+        return self._bounds
+
+    def _check_measurement(self, m: Measurement) -> None:
+        N = self._N
+        if len(m.q) != N or len(m.zeta) != N:
+            raise DimensionError(
+                f"measurement must hold one q and one zeta per robot ({N}), got {len(m.q)} and "
+                f"{len(m.zeta)}"
+            )
+        for i, robot in enumerate(self.robots):
+            if np.shape(m.q[i]) != (robot.nq,) or np.shape(m.zeta[i]) != (robot.n_dof,):
+                raise DimensionError(
+                    f"measurement of robot {i} ({robot.name!r}): q must have shape ({robot.nq},) "
+                    f"and zeta ({robot.n_dof},), got {np.shape(m.q[i])} and {np.shape(m.zeta[i])}"
+                )
+        k = self._k
+        if np.shape(m.X_o) != (k,) or np.shape(m.V_o) != (k,):
+            raise DimensionError(
+                f"measurement X_o and V_o must have shape ({k},), got {np.shape(m.X_o)} and "
+                f"{np.shape(m.V_o)}"
+            )
+
+    def reset(self, measurement: Measurement) -> None:
+        """Back to θ̂(0); forget the previous step (checks the measurement's shapes)."""
+        self._check_measurement(measurement)
+        self._theta_hat = self._theta0.copy()
+        self._last = None
+        self._prev_zeta = None
+        self._prev_t = None
+
+    def step(self, t: float, measurement: Measurement) -> Command:
+        """Torques for time t (module docstring, steps 1-6)."""
+        m = measurement
+        self._check_measurement(m)
+        N, k, grav = self._N, self._k, self.gravity
+        X_o = np.asarray(m.X_o, dtype=float)
+        V_o = np.asarray(m.V_o, dtype=float)
+        X_d, V_d, A_d = self.trajectory.evaluate(t)
+
+        # 1. required object motion (eq. 9) and 2. the object as a 6-D body in O
+        V_o_r, dV_o_r = object_required_velocity(X_d, V_d, A_d, X_o, V_o, self.lam)
+        c, s_ = np.cos(X_o[3]), np.sin(X_o[3])
+        Rt2 = np.array([[c, s_], [-s_, c]])  # R_WO^T restricted to the plane (R is rot_z)
+        v_r_O = np.array([*(Rt2 @ V_o_r[:2]), V_o_r[2]])
+        a_r_O = np.array([*(Rt2 @ dV_o_r[:2]), dV_o_r[2]])
+        bd = V_o[3]  # ω_O = (0, 0, β̇): ω × x = β̇ (-x_y, x_x, 0)
+        buf = self._buffers
+        dV_all, Vr_all, V_all, w_all, g_all = buf["dV"], buf["Vr"], buf["V"], buf["w"], buf["g"]
+        dV_all[0, :3] = a_r_O - bd * np.array([-v_r_O[1], v_r_O[0], 0.0])
+        dV_all[0, 3:] = (0.0, 0.0, dV_o_r[3])
+        Vr_all[0, :3] = v_r_O
+        Vr_all[0, 3:] = (0.0, 0.0, V_o_r[3])
+        V_all[0, :2] = Rt2 @ V_o[:2]
+        V_all[0, 2:] = (V_o[2], 0.0, 0.0, bd)
+        w_all[0] = (0.0, 0.0, bd)
+        g_all[0] = (0.0, 0.0, grav)
+
+        # 4. grasps: W_i^T V_o_r, its derivative, and the object-side velocity error
+        r, W = grasp_kinematics_4dof(self._p_grasp, X_o, V_o)
+        V_g_r = np.einsum("nji,j->ni", W, V_o_r)
+        dV_g_r = np.einsum("nji,j->ni", W, dV_o_r)
+        # (d/dt W_i^T) V_o_r = ω_r × (ω × r_i) = -β̇_r β̇ (r_x, r_y, 0) (payload.grasp_velocity_drift)
+        dV_g_r[:, :2] -= (V_o_r[3] * bd) * r[:, :2]
+        object_side_error = np.einsum("nji,j->ni", W, V_o_r - V_o)
+
+        s = np.empty((N, k))
+        staged = []
+        for grp in self._groups:
+            batch, sel = grp.batch, grp.sel
+            q_g = np.array([m.q[i] for i in grp.idx], dtype=float)
+            z_g = np.array([m.zeta[i] for i in grp.idx], dtype=float)
+            batch.kinematics(q_g, z_g, positions=False)
+            J_i = batch.task_jacobian()
+            Jinv = self._invert(J_i, t)
+            s[sel] = V_g_r[sel] - np.einsum("gij,gj->gi", J_i, z_g)
+            zeta_r = np.einsum("gij,gj->gi", Jinv, V_g_r[sel])
+            V_r = np.einsum("gkij,gj->gki", batch.J, zeta_r)
+            D = batch.drift(V_r)
+            dzeta_r = np.einsum("gij,gj->gi", Jinv, dV_g_r[sel] - batch.task_drift(V_r, D))
+            dV_r = np.einsum("gkij,gj->gki", batch.J, dzeta_r) + D
+            nb = grp.nb
+            grp.put(dV_all, dV_r[:, :nb])
+            grp.put(Vr_all, V_r[:, :nb])
+            grp.put(V_all, batch.V[:, :nb])
+            grp.put(w_all, batch.V[:, :nb, 3:])
+            grp.put(g_all, grav * batch.R_W[:, :nb, 2, :])
+            staged.append((grp, q_g, z_g, zeta_r, dzeta_r, J_i))
+
+        Y = regressor_batch(dV_all, Vr_all, w_all, g_all)  # (B, 6, 13): object and every body
+        theta_used = self._theta_hat
+        e_all = Vr_all - V_all
+        F_star = np.einsum("bij,bj->bi", Y, theta_used)
+        if self._K_diag is not None:
+            F_star += self._K_diag * e_all
+
+        # 2-3. object wrench world-aligned (roll/pitch rows dropped) and f_d = W⁺ F_o_r + f_int
+        F_O = F_star[0]
+        F_o_r = np.empty(4)
+        F_o_r[:2] = Rt2.T @ F_O[:2]
+        F_o_r[2] = F_O[2]
+        F_o_r[3] = F_O[5]
+        f_d = load_share_4dof(W, self._alpha, F_o_r)
+        if self.f_int is not None:
+            f_d += internal_part(self.payload, X_o, self.f_int.ravel()).reshape(N, k)
+
+        # 5. backward recursion from the tip loads
+        taus: list[FloatArray] = [np.empty(0)] * N
+        groups = []
+        for grp, q_g, z_g, zeta_r, dzeta_r, J_i in staged:
+            batch, sel = grp.batch, grp.sel
+            tip = f_d[sel] + self._Gamma[sel] * s[sel] if self._Gamma is not None else f_d[sel]
+            F_cut = batch.backward(grp.take(F_star), batch.tip_wrench(tip))
+            u = batch.generalized_forces(F_cut)
+            if grp.damp is not None:
+                u += grp.damp * (zeta_r - z_g)
+            tau = batch.actuator_torques(u)
+            for j, i in enumerate(grp.idx.tolist()):
+                taus[i] = tau[j]
+            groups.append(_GroupStep(grp.idx, q_g, z_g, zeta_r, dzeta_r, J_i, tip, F_cut, u))
+
+        # 6. adaptation after the command: θ̂_{k+1} from θ̂_k (the command used θ̂_k)
+        if self.adapt:
+            s_theta = np.einsum("bij,bi->bj", Y, e_all)
+            self._theta_hat = projected_step(
+                theta_used.ravel(), s_theta.ravel(), self._rho, self._bounds, self._period
+            ).reshape(theta_used.shape)
+
+        zetas = tuple(np.array(z, dtype=float) for z in m.zeta)
+        dzeta_est = None
+        if self._prev_zeta is not None and self._prev_t is not None and t > self._prev_t:
+            h = t - self._prev_t
+            dzeta_est = tuple((z - zp) / h for z, zp in zip(zetas, self._prev_zeta, strict=True))
+        self._prev_zeta = zetas
+        self._prev_t = float(t)
+        wrenches = None if m.grasp_wrenches is None else np.array(m.grasp_wrenches, dtype=float)
+        self._last = _StepRecord(
+            t=float(t),
+            theta_hat=theta_used,
+            V_o_r=V_o_r,
+            f_d=f_d,
+            s=s,
+            object_side_error=object_side_error,
+            groups=tuple(groups),
+            dzeta_estimate=dzeta_est,
+            grasp_wrenches=wrenches,
+        )
+        return Command(tuple(taus))
+
+    def _invert(self, J_i: FloatArray, t: float) -> FloatArray:
+        """J_i⁻¹ (J_i⁺ for a redundant robot) of a stack, with the conditioning check of
+        :func:`comanip.control.recursion.required_reduced_motion`."""
+        G, k, nd = J_i.shape
+        if nd == k:
+            try:
+                Jinv = np.linalg.inv(J_i)
+            except np.linalg.LinAlgError:
+                cond = np.full(G, np.inf)
+                Jinv = np.full_like(J_i, np.nan)
+            else:
+                cond = np.abs(J_i).sum(axis=1).max(axis=1) * np.abs(Jinv).sum(axis=1).max(axis=1)
+        else:
+            U, sv, Vt = np.linalg.svd(J_i, full_matrices=False)
+            with np.errstate(divide="ignore"):
+                cond = sv[:, 0] / sv[:, -1]
+                Jinv = np.einsum("gji,gj,gkj->gik", Vt, 1.0 / sv, U)
+        if not np.all(cond <= self.max_condition):  # NaN (a failed inverse) fails too
+            worst = int(np.argmax(np.where(np.isnan(cond), np.inf, cond)))
+            raise SingularityError(
+                f"task Jacobian is ill-conditioned: condition number {cond[worst]:.3g} > "
+                f"max_condition {self.max_condition:.3g} at t = {t:.6g} (for the reference "
+                "robot: cos q2 near 0)",
+                time=t,
+            )
+        return np.asarray(Jinv)
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> ControllerDiagnostics:
+        """Diagnostics of the last step (computed on the first call after the step).
+
+        The virtual power flows need the ACTUAL cut forces, which a controller cannot measure.
+        They are reconstructed with the controller's own model: every body's actual net force is
+        ``Y(dV, V, ω, g) θ̂`` at the measured motion, with the actual acceleration estimated by
+        the backward difference of the measured ζ over the last step (at the first step: the
+        required acceleration); the actual grasp wrench is the measured one when the measurement
+        carries grasp wrenches, otherwise the one that makes the model consistent with the
+        commanded torques (a model-based force observer, ``J_i^T f = u - u_model(f = 0)``).
+        With the observer the joint cuts balance exactly (the model's joint torques equal the
+        commanded ones); with measured wrenches the imbalance shows the model error. This costs
+        about one more step's worth of work per call; it is done only when asked.
+
+        Raises
+        ------
+        RuntimeError
+            Before the first step.
+        """
+        rec = self._last
+        if rec is None:
+            raise RuntimeError("diagnostics() needs a step first: call step(t, measurement)")
+        if rec.diagnostics is not None:
+            return rec.diagnostics
+        flows = tuple(self._power_flows(rec, i) for i in range(self._N))
+        bodies = tuple(
+            rec.theta_hat[self._offsets[i] : self._offsets[i + 1]].copy() for i in range(self._N)
+        )
+        zeta_r = []
+        for i in range(self._N):
+            grp, j = rec.robot(i)
+            zeta_r.append(grp.zeta_r[j].copy())
+        rec.diagnostics = ControllerDiagnostics(
+            theta_hat_object=rec.theta_hat[0].copy(),
+            theta_hat_bodies=bodies,
+            V_o_r=rec.V_o_r.copy(),
+            f_d=rec.f_d.copy(),
+            s=rec.s.copy(),
+            power_flows=flows,
+            zeta_r=tuple(zeta_r),
+            t=rec.t,
+        )
+        return rec.diagnostics
+
+    def step_details(self, i: int) -> dict[str, FloatArray]:
+        """Robot i's arrays of the last step: q, zeta, zeta_r, dzeta_r, J_i, tip (the tip load
+        f_d,i [+ Γ_i s_i]), F_cut (required cut forces, rows P, B_1..B_n, E), u, theta_hat."""
+        rec = self._last
+        if rec is None:
+            raise RuntimeError("step_details() needs a step first: call step(t, measurement)")
+        grp, j = rec.robot(i)
+        return {
+            "q": grp.q[j].copy(),
+            "zeta": grp.zeta[j].copy(),
+            "zeta_r": grp.zeta_r[j].copy(),
+            "dzeta_r": grp.dzeta_r[j].copy(),
+            "J_i": grp.J_i[j].copy(),
+            "tip": np.array(grp.tip[j], dtype=float),
+            "F_cut": grp.F_cut[j].copy(),
+            "u": grp.u[j].copy(),
+            "theta_hat": rec.theta_hat[self._offsets[i] : self._offsets[i + 1]].copy(),
+        }
+
+    def _power_flows(self, rec: _StepRecord, i: int) -> FloatArray:
+        robot = self.robots[i]
+        grp, j = rec.robot(i)
+        zeta, zeta_r = grp.zeta[j], grp.zeta_r[j]
+        motion = chain_motion(robot, grp.q[j], zeta, zeta_r, grp.dzeta_r[j])
+        nb = robot.n_bodies
+        dzeta = grp.dzeta_r[j] if rec.dzeta_estimate is None else rec.dzeta_estimate[i]
+        dV = motion.J @ dzeta + motion.dJ @ zeta
+        g_b = body_gravity(motion.poses.R_W[:nb], self.gravity)
+        Y_act = regressor(dV[:nb], motion.V[:nb], motion.V[:nb, 3:], g_b)
+        theta = rec.theta_hat[self._offsets[i] : self._offsets[i + 1]]
+        F_star = np.einsum("kij,kj->ki", Y_act, theta)
+        R_WE = motion.poses.R_W[-1]
+        if rec.grasp_wrenches is not None:
+            f_act = rec.grasp_wrenches[i]
+        else:
+            F0 = backward_recursion(robot, motion.poses, F_star, np.zeros(6))
+            u0 = generalized_forces(robot, F0)
+            f_act = np.linalg.lstsq(grp.J_i[j].T, grp.u[j] - u0, rcond=None)[0]
+        F_cut = backward_recursion(robot, motion.poses, F_star, tip_wrench(R_WE, f_act))
+        return cut_power_flows(
+            robot,
+            motion,
+            zeta,
+            zeta_r,
+            grp.F_cut[j] - F_cut,
+            rec.object_side_error[i],
+            grp.tip[j] - f_act,
+        )
+
+
+class PaperVDC(_VDCBase):
+    """The adaptive VDC of Brahmi et al. 2013, corrected (DESIGN §5; module docstring).
+
+    Parameters
+    ----------
+    robots : sequence of MobileManipulator
+        One per grasp of ``payload`` (geometry only is used).
+    payload : Payload
+        Grasp geometry (its inertia is not read).
+    trajectory : Trajectory
+        Desired object motion, ``evaluate(t) -> (X_d, V_d, A_d)``.
+    settings : VDCSettings
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        trajectory: Trajectory,
+        settings: VDCSettings,
+    ) -> None:
+        self.settings = settings
+        super().__init__(
+            robots,
+            payload,
+            trajectory,
+            period=settings.period,
+            lam=settings.lam,
+            object_estimate=settings.object_estimate,
+            body_estimates=settings.body_estimates,
+            load_weights=settings.load_weights,
+            f_int=settings.f_int,
+            adapt=settings.adapt,
+            max_condition=settings.max_condition,
+            gravity=settings.gravity,
+            Gamma=settings.Gamma,
+            K_object=None,
+            K_bodies=None,
+            joint_damping=None,
+        )
+
+
+class ZhuVDC(_VDCBase):
+    """Zhu's classic VDC: per-body K_B and joint damping instead of one grasp-level Γ.
+
+    Parameters
+    ----------
+    robots, payload, trajectory
+        As in :class:`PaperVDC`.
+    settings : ZhuSettings
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        trajectory: Trajectory,
+        settings: ZhuSettings,
+    ) -> None:
+        self.settings = settings
+        super().__init__(
+            robots,
+            payload,
+            trajectory,
+            period=settings.period,
+            lam=settings.lam,
+            object_estimate=settings.object_estimate,
+            body_estimates=settings.body_estimates,
+            load_weights=settings.load_weights,
+            f_int=settings.f_int,
+            adapt=settings.adapt,
+            max_condition=settings.max_condition,
+            gravity=settings.gravity,
+            Gamma=None,
+            K_object=settings.K_object,
+            K_bodies=settings.K_bodies,
+            joint_damping=settings.joint_damping,
+        )
