@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
 
-.PHONY: test test-quick lint run bench clean
+.PHONY: test test-quick lint run compare bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,6 +22,14 @@ test: lint
 
 test-quick: lint
 	$(VENV)/bin/pytest -q -m "not slow"
+
+# The reference scenario (DESIGN §6) with the paper's controller: figures, data and metrics.
+run: $(STAMP)
+	$(VENV)/bin/comanip run brahmi2013 --out results/brahmi2013
+
+# Every controller on the reference scenario: one metric table and an overlay error figure.
+compare: $(STAMP)
+	$(VENV)/bin/comanip compare brahmi2013 --out results/brahmi2013-compare
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done

@@ -16,6 +16,7 @@ from comanip.errors import ConfigError
 
 __all__ = [
     "Hold",
+    "PiecewiseQuintic",
     "QuinticSinusoid",
     "Trajectory",
     "brahmi2013_trajectory",
@@ -118,3 +119,53 @@ def brahmi2013_trajectory(
     return QuinticSinusoid(
         np.asarray(start, float), np.asarray(end, float), duration, amplitude, 0, 1.0
     )
+
+
+@dataclass(frozen=True)
+class PiecewiseQuintic:
+    """Rest-to-rest quintic segments through waypoints.
+
+    Between ``times[j]`` and ``times[j+1]`` the pose moves from ``waypoints[j]`` to
+    ``waypoints[j+1]`` along ``s((t - t_j)/(t_{j+1} - t_j))`` with the quintic blend ``s`` of
+    :func:`quintic_blend`, so velocity and acceleration are zero at every waypoint: the motion is
+    C² (it stops at each waypoint; it is not an interpolating spline that passes through them at
+    speed). Before the first time it holds the first waypoint, after the last the last. Angles are
+    interpolated as given (no wrapping). Derivatives are analytic.
+    """
+
+    waypoints: FloatArray
+    times: FloatArray
+
+    def __post_init__(self) -> None:
+        W = np.array(self.waypoints, dtype=float)
+        T = np.array(self.times, dtype=float)
+        if W.ndim != 2 or W.shape[0] < 2:
+            raise ConfigError(
+                "trajectory.waypoints must be at least 2 poses of equal length, "
+                f"got shape {W.shape}"
+            )
+        if T.shape != (W.shape[0],):
+            raise ConfigError(
+                f"trajectory.times must hold one time per waypoint ({W.shape[0]}), got {T.shape}"
+            )
+        if not (np.all(np.isfinite(W)) and np.all(np.isfinite(T))):
+            raise ConfigError("trajectory.waypoints and .times must be finite")
+        if np.any(np.diff(T) <= 0.0):
+            raise ConfigError(f"trajectory.times must be strictly increasing, got {T.tolist()}")
+        W.setflags(write=False)
+        T.setflags(write=False)
+        object.__setattr__(self, "waypoints", W)
+        object.__setattr__(self, "times", T)
+
+    def evaluate(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Desired pose, velocity and acceleration at time t (analytic)."""
+        W, T = self.waypoints, self.times
+        if t <= T[0]:
+            return W[0].copy(), np.zeros(W.shape[1]), np.zeros(W.shape[1])
+        if t >= T[-1]:
+            return W[-1].copy(), np.zeros(W.shape[1]), np.zeros(W.shape[1])
+        j = int(np.searchsorted(T, t, side="right")) - 1
+        h = float(T[j + 1] - T[j])
+        s, ds, dds = quintic_blend((t - float(T[j])) / h)
+        delta = W[j + 1] - W[j]
+        return W[j] + delta * s, delta * (ds / h), delta * (dds / (h * h))

@@ -1,0 +1,411 @@
+"""Figures of a run: the paper's Fig. 3-5 and the quantities behind them.
+
+* ``fig3_path``: the 3-D object path, desired vs actual, with the platforms' (x, y) paths drawn at
+  z = 0 (paper Fig. 3);
+* ``fig4_tracking``: x, y, z and β, desired vs actual (paper Fig. 4);
+* ``fig5_errors``: the tracking errors, one panel and scale per axis (paper Fig. 5), and
+  ``errors_log``: |e| on a log scale, since the errors are ~1e-4 m and below;
+* ``theta_hat``: θ̂ of the object and of every body against the true values (dashed);
+* ``torques``, ``wrenches`` (grasp wrenches and their internal part), ``grasp_residual``.
+
+Each is written as PNG and PDF into ``DIR/figures/``. Figures are made with matplotlib's
+object-oriented API (``matplotlib.figure.Figure``, no pyplot), so nothing needs a display and no
+global backend is changed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+from numpy.typing import NDArray
+
+from comanip.results import AXES, SimResult
+
+__all__ = [
+    "FIGURES",
+    "plot_comparison",
+    "plot_result",
+    "save_figure",
+]
+
+FloatArray = NDArray[np.float64]
+
+_THETA_NAMES = (
+    "m",
+    "m rx",
+    "m ry",
+    "m rz",
+    "m rx²",
+    "m ry²",
+    "m rz²",
+    "m rx ry - Ixy",
+    "m rx rz - Ixz",
+    "m ry rz - Iyz",
+    "Ixx",
+    "Iyy",
+    "Izz",
+)
+_AXIS_LABELS = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "beta": "β [rad]"}
+_ERROR_LABELS = {"x": "e_x [m]", "y": "e_y [m]", "z": "e_z [m]", "beta": "e_β [rad]"}
+# Beyond this many samples a line is drawn through every k-th one: figures stay quick to write
+# and small, and 12 s at 1 ms has no detail that 2500 points cannot show.
+_MAX_POINTS = 2500
+_TINY = 1e-300  # floor for log scales (an exact zero would vanish from the plot)
+_DPI = 120
+
+
+def _stride(n: int) -> slice:
+    return slice(None, None, max(1, -(-n // _MAX_POINTS)))
+
+
+def _robot_label(result: SimResult, i: int) -> str:
+    return result.robot_names[i] if i < len(result.robot_names) else f"robot{i + 1}"
+
+
+def _title(result: SimResult, what: str) -> str:
+    name = result.name
+    ctrl = f", controller {result.controller}" if result.controller else ""
+    status = "" if result.success else " (FAILED)"
+    return f"{what}: {name}{ctrl}{status}"
+
+
+def fig_path(result: SimResult) -> Figure:
+    """Paper Fig. 3: the object's 3-D path, desired vs actual, with the platforms' paths."""
+    fig = Figure(figsize=(7.5, 6.0), layout="constrained")
+    ax: Any = fig.add_subplot(projection="3d")
+    k = _stride(result.n_samples)
+    Xd, Xo = result.X_d[k], result.X_o[k]
+    ax.plot(Xd[:, 0], Xd[:, 1], Xd[:, 2], "k--", lw=1.2, label="object, desired")
+    ax.plot(Xo[:, 0], Xo[:, 1], Xo[:, 2], "C3-", lw=1.0, label="object, actual")
+    ax.scatter(*Xo[0, :3], color="C3", marker="o", s=18, label="start")
+    ax.scatter(*Xo[-1, :3], color="C3", marker="s", s=18, label="end")
+    for i, q in enumerate(result.q):
+        qq = q[k]
+        ax.plot(
+            qq[:, 0],
+            qq[:, 1],
+            np.zeros(qq.shape[0]),
+            f"C{i}",
+            lw=1.0,
+            label=f"{_robot_label(result, i)} platform (z = 0)",
+        )
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(_title(result, "Object trajectory"))
+    ax.legend(loc="upper left", fontsize="small")
+    return fig
+
+
+def fig_tracking(result: SimResult) -> Figure:
+    """Paper Fig. 4: x, y, z, β desired vs actual."""
+    fig = Figure(figsize=(9.0, 6.5), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True)
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    for j, (ax, name) in enumerate(zip(axes.flat, AXES, strict=True)):
+        if j >= result.X_o.shape[1]:
+            break
+        ax.plot(t, result.X_d[k, j], "k--", lw=1.2, label="desired")
+        ax.plot(t, result.X_o[k, j], "C3-", lw=1.0, label="actual")
+        ax.set_ylabel(_AXIS_LABELS[name])
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize="small", loc="upper left")
+    fig.suptitle(_title(result, "Tracking in Cartesian space"))
+    return fig
+
+
+def fig_errors(result: SimResult) -> Figure:
+    """Paper Fig. 5: tracking errors e = X_d - X_o, one panel and linear scale per axis."""
+    fig = Figure(figsize=(9.0, 6.5), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True)
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    for j, (ax, name) in enumerate(zip(axes.flat, AXES, strict=True)):
+        if j >= result.error.shape[1]:
+            break
+        ax.plot(t, result.error[k, j], "C0-", lw=1.0)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(_ERROR_LABELS[name])
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(_title(result, "Tracking errors"))
+    return fig
+
+
+def fig_errors_log(result: SimResult) -> Figure:
+    """|e| per axis and the position error norm on a log scale."""
+    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    e = result.error[k]
+    for j, name in enumerate(AXES[: e.shape[1]]):
+        ax.semilogy(t, np.maximum(np.abs(e[:, j]), _TINY), lw=0.9, label=f"|{_ERROR_LABELS[name]}|")
+    ax.semilogy(
+        t, np.maximum(np.linalg.norm(e[:, :3], axis=1), _TINY), "k-", lw=1.2, label="|e_pos| [m]"
+    )
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|error| [m] or [rad]")
+    _log_limits(ax, e)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small", ncol=3, loc="lower right")
+    ax.set_title(_title(result, "Tracking errors (log scale)"))
+    return fig
+
+
+def _log_limits(ax: Any, values: FloatArray) -> None:
+    """Keep a log axis on the decades where the data are (an exact 0 would pull it to 1e-300)."""
+    v = np.abs(values[np.isfinite(values)])
+    v = v[v > 0]
+    if v.size:
+        lo = max(float(np.min(v)), float(np.max(v)) * 1e-12)
+        ax.set_ylim(lo / 2.0, float(np.max(v)) * 2.0)
+
+
+def _bodies(result: SimResult) -> list[tuple[str, FloatArray, FloatArray | None]]:
+    """(label, θ̂ series (n, 13), true θ or None) for the object and every body."""
+    out: list[tuple[str, FloatArray, FloatArray | None]] = [
+        ("object", result.theta_hat_object, result.extras.get("theta_true_object"))
+    ]
+    for i, th in enumerate(result.theta_hat_bodies):
+        true = result.extras.get(f"theta_true_bodies_{i}")
+        for b in range(th.shape[1]):
+            body = "platform" if b == 0 else f"link {b}"
+            out.append(
+                (f"{_robot_label(result, i)} {body}", th[:, b], None if true is None else true[b])
+            )
+    return out
+
+
+def fig_theta_hat(result: SimResult) -> Figure:
+    """θ̂ of the object and of every body (solid) with the true values (dashed, same colour).
+
+    One panel per body; entries that are zero throughout (estimate and truth) are left out.
+    """
+    from matplotlib.lines import Line2D
+
+    bodies = _bodies(result)
+    ncols = 2 if len(bodies) > 1 else 1
+    nrows = -(-len(bodies) // ncols)
+    fig = Figure(figsize=(11.0, 2.4 * nrows + 1.2), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, sharex=True, squeeze=False)).ravel()
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    # 13 distinct colours (the default cycle has 10), the same parameter in every panel.
+    colours = [f"C{j}" for j in range(10)] + ["#1a1a1a", "#b8860b", "#4b0082"]
+    used: set[int] = set()
+    for ax, (label, th, true) in zip(axes, bodies, strict=False):
+        for j in range(th.shape[1]):
+            if np.all(th[:, j] == 0.0) and (true is None or true[j] == 0.0):
+                continue  # an identically zero parameter adds nothing but clutter
+            used.add(j)
+            ax.plot(t, th[k, j], color=colours[j % 13], lw=1.0)
+            if true is not None and true[j] != 0.0:
+                ax.axhline(true[j], color=colours[j % 13], lw=0.8, ls="--")
+        ax.set_title(label, fontsize="medium")
+        ax.set_ylabel("θ̂ [SI]")
+        ax.grid(True, alpha=0.3)
+    for ax in axes[len(bodies) :]:
+        ax.set_visible(False)
+    for ax in axes[max(0, len(bodies) - ncols) : len(bodies)]:
+        ax.set_xlabel("t [s]")
+        ax.xaxis.set_tick_params(labelbottom=True)  # shared x hides them above an empty slot
+    handles = [Line2D([], [], color=colours[j % 13], lw=1.5) for j in sorted(used)]
+    fig.legend(
+        handles,
+        [_THETA_NAMES[j] for j in sorted(used)],
+        loc="outside lower center",
+        ncol=min(7, max(1, len(used))),
+        fontsize="small",
+    )
+    fig.suptitle(_title(result, "Parameter estimates (dashed: true values)"))
+    return fig
+
+
+def fig_torques(result: SimResult) -> Figure:
+    """Applied (saturated) actuator torques of every robot."""
+    n = result.n_robots
+    fig = Figure(figsize=(9.0, 2.8 * n + 0.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True, squeeze=False)).ravel()
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    for i, (ax, tau) in enumerate(zip(axes, result.tau, strict=True)):
+        names = ["τ_R (wheel)", "τ_L (wheel)", *(f"τ_{j + 1}" for j in range(tau.shape[1] - 2))]
+        for j, nm in enumerate(names):
+            ax.plot(t, tau[k, j], lw=1.0, label=nm)
+        ax.set_ylabel("torque [N·m]")
+        ax.set_title(_robot_label(result, i), fontsize="medium")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small", ncol=len(names), loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(_title(result, "Actuator torques"))
+    return fig
+
+
+def fig_wrenches(result: SimResult) -> Figure:
+    """Grasp wrenches each robot applies to the object (solid) and their internal part
+    (dashed)."""
+    n = result.n_robots
+    fig = Figure(figsize=(9.0, 2.8 * n + 0.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True, squeeze=False)).ravel()
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    names = ["f_x [N]", "f_y [N]", "f_z [N]", "m_z [N·m]"]
+    for i, ax in enumerate(axes):
+        f = result.grasp_wrenches[k, i]
+        fi = result.internal_wrenches[k, i]
+        for j in range(f.shape[1]):
+            nm = names[j] if j < len(names) else f"f{j}"
+            ax.plot(t, f[:, j], color=f"C{j}", lw=1.0, label=nm)
+            ax.plot(t, fi[:, j], color=f"C{j}", lw=0.8, ls="--")
+        ax.set_ylabel("wrench [N], [N·m]")
+        ax.set_title(f"{_robot_label(result, i)} (dashed: internal part)", fontsize="medium")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small", ncol=4, loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(_title(result, "Grasp wrenches"))
+    return fig
+
+
+def fig_grasp_residual(result: SimResult) -> Figure:
+    """Grasp constraint residual per robot: |position part| and |yaw part|, log scale."""
+    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    res = result.grasp_residual[k]
+    for i in range(res.shape[1]):
+        pos = np.linalg.norm(res[:, i, :3], axis=1)
+        ax.semilogy(
+            t,
+            np.maximum(pos, _TINY),
+            color=f"C{i}",
+            lw=0.9,
+            label=f"{_robot_label(result, i)} |position| [m]",
+        )
+        if res.shape[2] > 3:
+            rot = np.max(np.abs(res[:, i, 3:]), axis=1)
+            ax.semilogy(
+                t,
+                np.maximum(rot, _TINY),
+                color=f"C{i}",
+                lw=0.7,
+                ls="--",
+                label=f"{_robot_label(result, i)} |yaw| [rad]",
+            )
+    _log_limits(ax, res)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|residual| [m] or [rad]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small", ncol=res.shape[1], loc="lower right")
+    ax.set_title(_title(result, "Grasp constraint residual"))
+    return fig
+
+
+FIGURES: dict[str, Callable[[SimResult], Figure]] = {
+    "fig3_path": fig_path,
+    "fig4_tracking": fig_tracking,
+    "fig5_errors": fig_errors,
+    "errors_log": fig_errors_log,
+    "theta_hat": fig_theta_hat,
+    "torques": fig_torques,
+    "wrenches": fig_wrenches,
+    "grasp_residual": fig_grasp_residual,
+}
+"""Figure names and their makers (``plot_result`` writes all of them)."""
+
+
+def save_figure(fig: Figure, base: Path, formats: Iterable[str] = ("png", "pdf")) -> list[Path]:
+    """Write ``fig`` as ``base.FORMAT`` for every format, each atomically."""
+    out = []
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for n, fmt in enumerate(formats):
+        if n == 1:
+            # The layout is solved by the first save; freezing it halves the cost of the next.
+            fig.set_layout_engine("none")
+        path = base.with_suffix(f".{fmt}")
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{fmt}", dir=path.parent)
+        os.close(fd)
+        try:
+            fig.savefig(tmp, format=fmt, dpi=_DPI)
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise
+        out.append(path)
+    return out
+
+
+def plot_result(
+    result: SimResult,
+    directory: str | os.PathLike[str],
+    formats: Sequence[str] = ("png", "pdf"),
+    names: Iterable[str] | None = None,
+) -> list[Path]:
+    """Write the figures of :data:`FIGURES` (or only ``names``) into ``directory/figures``.
+
+    A run with no samples gets no figures. Returns the paths written.
+    """
+    if result.n_samples == 0:
+        return []
+    out_dir = Path(directory) / "figures"
+    written: list[Path] = []
+    for name in names if names is not None else FIGURES:
+        fig = FIGURES[name](result)
+        written += save_figure(fig, out_dir / name, formats)
+    return written
+
+
+def fig_comparison(results: Mapping[str, SimResult]) -> Figure:
+    """|e| per axis and of the position for several runs (one colour per label), log scale."""
+    fig = Figure(figsize=(10.0, 8.0), layout="constrained")
+    axes = fig.subplots(3, 2, sharex=True).ravel()
+    panels = [*AXES, "position"]
+    for c, (label, res) in enumerate(results.items()):
+        if res.n_samples == 0:
+            continue
+        k = _stride(res.n_samples)
+        t = res.t[k]
+        e = res.error[k]
+        series = [np.abs(e[:, j]) for j in range(min(4, e.shape[1]))]
+        series.append(np.linalg.norm(e[:, :3], axis=1))
+        status = "" if res.success else " (failed)"
+        for ax, s in zip(axes, series, strict=False):
+            ax.semilogy(t, np.maximum(s, _TINY), color=f"C{c}", lw=0.9, label=label + status)
+    for ax, name in zip(axes, panels, strict=False):
+        unit = "[rad]" if name == "beta" else "[m]"
+        ax.set_ylabel(f"|e_{'β' if name == 'beta' else name}| {unit}")
+        ax.grid(True, which="both", alpha=0.3)
+        lines = [ln.get_ydata() for ln in ax.get_lines()]
+        if lines:
+            _log_limits(ax, np.concatenate([np.asarray(v, dtype=float) for v in lines]))
+    axes[-1].set_visible(False)
+    axes[-2].set_xlabel("t [s]")
+    axes[-3].set_xlabel("t [s]")
+    axes[-3].xaxis.set_tick_params(labelbottom=True)  # shared x hides them above the empty slot
+    axes[0].legend(fontsize="small", loc="lower right")
+    first = next(iter(results.values()), None)
+    fig.suptitle(f"Tracking errors by controller: {first.name if first else ''}")
+    return fig
+
+
+def plot_comparison(
+    results: Mapping[str, SimResult],
+    directory: str | os.PathLike[str],
+    formats: Sequence[str] = ("png", "pdf"),
+) -> list[Path]:
+    """Write the overlay error figure ``compare_errors`` of several runs into ``directory``."""
+    return save_figure(fig_comparison(results), Path(directory) / "compare_errors", formats)
