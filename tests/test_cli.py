@@ -118,18 +118,21 @@ def test_run_rerun_from_meta_json_gives_the_same_arrays(tmp_path: Path) -> None:
     assert np.array_equal(a.X_o, b.X_o) and np.array_equal(a.tau[1], b.tau[1])
 
 
-def test_diverging_run_exits_3_and_leaves_a_loadable_partial_result(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        # far beyond what a 1 ms zero-order hold can take
+        ("controller.Gamma=1e5",),
+        # the paper's printed eq. 23, - Γ s: the grasp guard trips after about 0.7 s
+        ("controller.feedback_sign=-1", "scenario.duration=2.0"),
+    ],
+)
+def test_diverging_run_exits_3_and_leaves_a_loadable_partial_result(
+    tmp_path: Path, overrides: tuple[str, ...]
+) -> None:
     out_dir = tmp_path / "div"
-    code, out, err = _run(
-        "run",
-        str(GOOD),
-        "--out",
-        str(out_dir),
-        "--set",
-        "controller.Gamma=1e5",
-        "--no-plots",
-        "--quiet",
-    )
+    sets = [arg for o in overrides for arg in ("--set", o)]
+    code, out, err = _run("run", str(GOOD), "--out", str(out_dir), *sets, "--no-plots", "--quiet")
     assert code == 3
     assert "FAILED" in out
     line = err.strip().splitlines()[-1]

@@ -485,6 +485,45 @@ def test_controller_ignores_true_inertias() -> None:
             np.testing.assert_array_equal(x, y)
 
 
+def test_feedback_sign_flips_only_the_grasp_feedback() -> None:
+    """feedback_sign = -1 (the paper's printed - Γ s) changes the tip load from f_d + Γ s to
+    f_d - Γ s and nothing else; other values are refused."""
+    robots = tuple(li_ge_wang_2008(name=f"robot{i}") for i in range(2))
+    payload = brahmi2013_payload()
+    q = (
+        np.array([-0.5, 0.1, np.pi / 2, -np.pi / 2, 0.0]),
+        np.array([2.5, 0.1, np.pi / 2, np.pi / 2, 0.0]),
+    )
+    obj, bodies = default_estimates(robots, payload)
+    rng = np.random.default_rng(21)
+    m = random_measurement(robots, q, rng, 0.0)
+    tips = {}
+    for sign in (1.0, -1.0):
+        s = VDCSettings(
+            Gamma=(np.full(4, 200.0),) * 2,
+            object_estimate=obj,
+            body_estimates=bodies,
+            feedback_sign=sign,
+        )
+        ctrl = PaperVDC(robots, payload, brahmi2013_trajectory(), s)
+        ctrl.step(m.t, m)
+        d = ctrl.diagnostics(power_flows=False)
+        tips[sign] = (ctrl.step_details(0)["tip"], d.f_d[0], d.s[0])
+    (tip_p, fd, s_p), (tip_m, fd_m, s_m) = tips[1.0], tips[-1.0]
+    np.testing.assert_array_equal(fd, fd_m)
+    np.testing.assert_array_equal(s_p, s_m)
+    assert np.max(np.abs(s_p)) > 0.0
+    np.testing.assert_allclose(tip_p, fd + 200.0 * s_p, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(tip_m, fd - 200.0 * s_p, rtol=1e-13, atol=1e-12)
+    with pytest.raises(ConfigError, match="feedback_sign"):
+        VDCSettings(
+            Gamma=(np.full(4, 200.0),) * 2,
+            object_estimate=obj,
+            body_estimates=bodies,
+            feedback_sign=0.5,
+        )
+
+
 def test_control_package_does_not_import_the_plant() -> None:
     code = (
         "import sys, comanip.control\n"

@@ -641,3 +641,19 @@ def test_other_joint_kinds_conserve_energy():
     drift, s = energy_drift(plant, s, 0.5, 1e-3)
     assert drift < 1e-9
     assert plant.lateral_velocities(s)[0] == 0.0
+
+
+def test_step_with_wrenches_returns_the_first_stage_multipliers() -> None:
+    """The wrenches step_with_wrenches returns are forward_dynamics' at the step's start, and
+    the new state is step()'s, bit for bit."""
+    plant = reference_plant()
+    state = plant.initial_state(Q_REF, X_REF)
+    rng = np.random.default_rng(5)
+    tau = tuple(rng.normal(scale=5.0, size=4) for _ in range(plant.n_robots))
+    for method in ("rk4", "semi_implicit_euler"):
+        new, f = plant.step_with_wrenches(state, tau, 1e-3, method)
+        np.testing.assert_array_equal(f, plant.forward_dynamics(state, tau).grasp_wrenches)
+        ref = plant.step(state, tau, 1e-3, method)
+        np.testing.assert_array_equal(new.X_o, ref.X_o)
+        for a, b in zip(new.zeta, ref.zeta, strict=True):
+            np.testing.assert_array_equal(a, b)

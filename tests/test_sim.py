@@ -52,7 +52,7 @@ class _Wrapped:
         cmd: Command = self.inner.step(t, measurement)
         return cmd
 
-    def diagnostics(self) -> Any:
+    def diagnostics(self, power_flows: bool = True) -> Any:
         return self.inner.diagnostics()
 
     def on_event(self, kind: str, robot: int, t: float) -> None:
@@ -100,13 +100,13 @@ def test_record_every_keeps_the_last_step() -> None:
 def test_zero_order_hold_and_substeps(monkeypatch: pytest.MonkeyPatch) -> None:
     """Each control step makes plant_step-sized steps with the SAME torques."""
     calls: list[tuple[float, float, tuple[float, ...], str]] = []
-    original = Plant.step
+    original = Plant.step_with_wrenches
 
     def spy(self: Plant, state: Any, tau: Any, dt: float, method: str = "rk4") -> Any:
         calls.append((state.t, dt, tuple(np.concatenate(tau)), method))
         return original(self, state, tau, dt, method)
 
-    monkeypatch.setattr(Plant, "step", spy)
+    monkeypatch.setattr(Plant, "step_with_wrenches", spy)
     r = simulate(
         _built(
             "scenario.duration=0.01",

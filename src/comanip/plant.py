@@ -965,6 +965,21 @@ class Plant:
         SingularityError
             From any stage (``.time`` is the stage time).
         """
+        return self.step_with_wrenches(state, tau, dt, method)[0]
+
+    def step_with_wrenches(
+        self,
+        state: PlantState,
+        tau: Sequence[ArrayLike],
+        dt: float,
+        method: str = "rk4",
+    ) -> tuple[PlantState, FloatArray]:
+        """:meth:`step`, also returning the grasp wrenches at the START of the step, shape (N, k).
+
+        They are the first stage's multipliers, equal to
+        ``forward_dynamics(state, tau).grasp_wrenches``, at no extra cost (a runner that records
+        the grasp wrenches would otherwise solve the KKT system once more per step).
+        """
         if not (np.isfinite(dt) and dt > 0.0):
             raise ConfigError(f"dt must be > 0 and finite, got {dt}")
         if method not in _METHODS:
@@ -974,13 +989,13 @@ class Plant:
         att = state.attached
         t = state.t
         if method == "rk4":
-            k1, _ = self._solve(t, y, u, att)
+            k1, F0 = self._solve(t, y, u, att)
             k2, _ = self._solve(t + 0.5 * dt, y + (0.5 * dt) * k1, u, att)
             k3, _ = self._solve(t + 0.5 * dt, y + (0.5 * dt) * k2, u, att)
             k4, _ = self._solve(t + dt, y + dt * k3, u, att)
             y_new = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
         else:
-            k1, _ = self._solve(t, y, u, att)
+            k1, F0 = self._solve(t, y, u, att)
             y_new = y.copy()
             for o, rm in zip(self._offsets, self._models, strict=True):
                 zs = slice(o + rm.nq, o + rm.nq + rm.n)
@@ -993,7 +1008,7 @@ class Plant:
             p = self._o_payload
             y_new[p + _K :] += dt * k1[p + _K :]
             y_new[p : p + _K] += dt * y_new[p + _K :]
-        return self._unpack(t + dt, y_new, att)
+        return self._unpack(t + dt, y_new, att), F0
 
     # ------------------------------------------------------------------ energy and power
     def energy(self, state: PlantState) -> Energy:

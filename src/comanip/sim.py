@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import inspect
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -217,14 +216,6 @@ def _add_noise(meas: Measurement, noise: Any, rng: np.random.Generator) -> Measu
     )
 
 
-def _accepts_keyword(func: Callable[..., Any], name: str) -> bool:
-    try:
-        params = inspect.signature(func).parameters
-    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
-        return False
-    return name in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
-
-
 def internal_wrenches(payload: Payload, X_o: FloatArray, f: FloatArray) -> FloatArray:
     """The internal part ``f - W⁺ W f`` (equal-sharing W⁺, :func:`comanip.payload.internal_part`)
     of every sample's grasp wrenches at once.
@@ -337,11 +328,6 @@ def simulate(
     rng = np.random.default_rng(noise.seed) if noise.enabled else None
     events = list(sc.events)
     N = built.plant.n_robots
-    # The virtual power flows are the costly part of a VDC controller's diagnostics; a
-    # controller whose diagnostics() takes power_flows=False is spared them when not recorded.
-    diag_kwargs: dict[str, Any] = {}
-    if _accepts_keyword(ctrl.diagnostics, "power_flows"):
-        diag_kwargs["power_flows"] = run.record_power_flows
 
     if progress is None:
         stream = progress_file if progress_file is not None else sys.stderr
@@ -435,9 +421,8 @@ def simulate(
                 for i in range(N):
                     rec.put(row, f"tau_{i}", tau[i])
                     rec.put(row, f"tau_command_{i}", command.tau[i])
-                f = ctx.plant.forward_dynamics(state, tau).grasp_wrenches
-                rec.put(row, "grasp_wrenches", f)
-                diag = ctrl.diagnostics(**diag_kwargs)
+                # The power flows are the costly part of the diagnostics: only when recorded.
+                diag = ctrl.diagnostics(power_flows=run.record_power_flows)
                 rec.put(row, "theta_hat_object", diag.theta_hat_object)
                 for i, th in enumerate(diag.theta_hat_bodies):
                     rec.put(row, f"theta_hat_bodies_{i}", th)
@@ -449,9 +434,15 @@ def simulate(
                         if np.size(pf):
                             rec.put(row, f"power_flows_{i}", pf)
             if k == n_steps:
+                if rec_row is not None:  # no step follows the last sample: solve for them
+                    f = ctx.plant.forward_dynamics(state, tau).grasp_wrenches
+                    rec.put(rec_row, "grasp_wrenches", f)
                 break
-            for _ in range(n_sub):
-                state = ctx.plant.step(state, tau, h, method)
+            for sub in range(n_sub):
+                state, f = ctx.plant.step_with_wrenches(state, tau, h, method)
+                if sub == 0 and rec_row is not None:
+                    # The wrenches at the start of the control step, i.e. at the recorded state.
+                    rec.put(rec_row, "grasp_wrenches", f)
                 if not (np.all(np.isfinite(state.X_o)) and np.all(np.isfinite(state.V_o))):
                     break  # the guard at the top of the next control step reports it
             ctx.state = state

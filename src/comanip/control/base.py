@@ -56,8 +56,9 @@ class Controller(Protocol):
         """The actuator command for time t from the measurement taken at t."""
         ...
 
-    def diagnostics(self) -> ControllerDiagnostics:
-        """Internal quantities of the last :meth:`step`."""
+    def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
+        """Internal quantities of the last :meth:`step`; ``power_flows=False`` may skip the
+        (costly) virtual power flows, leaving empty arrays in their place."""
         ...
 
 

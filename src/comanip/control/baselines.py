@@ -272,10 +272,10 @@ class GraspPD:
         )
         return Command(tuple(taus))
 
-    def diagnostics(self) -> ControllerDiagnostics:
+    def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
         """The last step's quantities: the estimates used for gravity compensation, ``V_o_r`` =
         the desired object velocity V_d, ``f_d`` = the weight shares, ``s = V_g,d - V_g``; a PD
-        has no virtual power flows (empty arrays).
+        has no virtual power flows (empty arrays, whatever ``power_flows`` says).
 
         Raises
         ------

@@ -26,7 +26,9 @@ Table keys
 ``paper``, ``fixed``, ``oracle``: ``period`` (s, 1e-3), ``lam`` (λ of eq. 9, 180), ``Gamma``
 (the diagonal of Γ_i: a number, k values for every robot, or N lists of k; default the paper's
 (200, 200, 200, 200)), ``max_condition`` (largest accepted condition number of a task Jacobian,
-1e8), ``gravity`` (9.81). ``fixed`` ignores ρ (no adaptation); ``oracle`` ignores θ̂(0) and ρ.
+1e8), ``gravity`` (9.81), ``feedback_sign`` (+1; -1 is the paper's printed, destabilising
+``- Γ s`` of eq. 23, kept to demonstrate the sign error). ``fixed`` ignores ρ (no
+adaptation); ``oracle`` ignores θ̂(0) and ρ.
 
 ``zhu``: ``period``, ``lam``, ``max_condition``, ``gravity`` as above; ``K_object`` (a number or
 6 values: the diagonal of K_o on the object's body-frame velocity error, default 200),
@@ -93,6 +95,7 @@ _VDC_TABLE: dict[str, Any] = {
     "Gamma": [200.0, 200.0, 200.0, 200.0],
     "max_condition": 1e8,
     "gravity": GRAVITY,
+    "feedback_sign": 1.0,
 }
 
 CONTROLLER_OPTIONS: dict[str, dict[str, Any]] = {
@@ -280,6 +283,7 @@ def _vdc_settings(
         adapt=True,
         max_condition=_number(opts, "max_condition", name),
         gravity=_number(opts, "gravity", name),
+        feedback_sign=_number(opts, "feedback_sign", name),
     )
 
 

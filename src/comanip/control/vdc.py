@@ -155,6 +155,9 @@ class VDCSettings:
         Largest accepted condition number of a task Jacobian J_i before SingularityError.
     gravity : float
         Gravity acceleration magnitude the controller assumes, m/s².
+    feedback_sign : float
+        +1 (default): the stable law ``f_d + Γ s``. -1 reproduces the paper's printed eq. 23,
+        ``- Γ s``, which destabilises the loop with s = V_r - V (kept to demonstrate it).
     """
 
     period: float = 1e-3
@@ -167,9 +170,16 @@ class VDCSettings:
     adapt: bool = True
     max_condition: float = 1e8
     gravity: float = GRAVITY
+    feedback_sign: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "period", _positive(self.period, "period"))
+        if self.feedback_sign not in (1.0, -1.0):
+            raise ConfigError(
+                f"feedback_sign must be +1 (stable law) or -1 (the paper's printed sign), "
+                f"got {self.feedback_sign}"
+            )
+        object.__setattr__(self, "feedback_sign", float(self.feedback_sign))
         lam = float(self.lam)
         if not (np.isfinite(lam) and lam >= 0.0):
             raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
@@ -311,6 +321,7 @@ class _StepRecord:
     dzeta_estimate: tuple[FloatArray, ...] | None
     grasp_wrenches: FloatArray | None
     diagnostics: ControllerDiagnostics | None = field(default=None)
+    diagnostics_have_flows: bool = False
 
     def robot(self, i: int) -> tuple[_GroupStep, int]:
         for grp in self.groups:
@@ -339,6 +350,7 @@ class _VDCBase:
         max_condition: float,
         gravity: float,
         Gamma: tuple[FloatArray, ...] | None,
+        feedback_sign: float,
         K_object: FloatArray | None,
         K_bodies: tuple[FloatArray, ...] | None,
         joint_damping: tuple[FloatArray, ...] | None,
@@ -418,7 +430,8 @@ class _VDCBase:
                     f"Gamma must hold one ({k},) diagonal per robot ({N}), got shapes "
                     f"{[g.shape for g in Gamma]}"
                 )
-            self._Gamma = np.array(Gamma)
+            # The sign is folded into the gain: -1 is the paper's printed (unstable) law.
+            self._Gamma = feedback_sign * np.array(Gamma)
         self._K_diag: FloatArray | None = None  # (B, 6): per-body diagonal K, row 0 the object
         if K_object is not None or K_bodies is not None:
             K_diag = np.zeros((B, 6))
@@ -663,8 +676,11 @@ class _VDCBase:
         return np.asarray(Jinv)
 
     # ------------------------------------------------------------------ diagnostics
-    def diagnostics(self) -> ControllerDiagnostics:
+    def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
         """Diagnostics of the last step (computed on the first call after the step).
+
+        ``power_flows=False`` skips the virtual power flows (empty arrays in their place): they
+        are the costly part, and a runner that does not record them need not pay for them.
 
         The virtual power flows need the ACTUAL cut forces, which a controller cannot measure.
         They are reconstructed with the controller's own model: every body's actual net force is
@@ -685,9 +701,13 @@ class _VDCBase:
         rec = self._last
         if rec is None:
             raise RuntimeError("diagnostics() needs a step first: call step(t, measurement)")
-        if rec.diagnostics is not None:
-            return rec.diagnostics
-        flows = tuple(self._power_flows(rec, i) for i in range(self._N))
+        cached = rec.diagnostics
+        if cached is not None and (not power_flows or rec.diagnostics_have_flows):
+            return cached
+        if power_flows:
+            flows = tuple(self._power_flows(rec, i) for i in range(self._N))
+        else:
+            flows = tuple(np.zeros(0) for _ in range(self._N))
         bodies = tuple(
             rec.theta_hat[self._offsets[i] : self._offsets[i + 1]].copy() for i in range(self._N)
         )
@@ -705,6 +725,7 @@ class _VDCBase:
             zeta_r=tuple(zeta_r),
             t=rec.t,
         )
+        rec.diagnostics_have_flows = power_flows
         return rec.diagnostics
 
     def step_details(self, i: int) -> dict[str, FloatArray]:
@@ -793,6 +814,7 @@ class PaperVDC(_VDCBase):
             max_condition=settings.max_condition,
             gravity=settings.gravity,
             Gamma=settings.Gamma,
+            feedback_sign=settings.feedback_sign,
             K_object=None,
             K_bodies=None,
             joint_damping=None,
@@ -831,6 +853,7 @@ class ZhuVDC(_VDCBase):
             max_condition=settings.max_condition,
             gravity=settings.gravity,
             Gamma=None,
+            feedback_sign=1.0,
             K_object=settings.K_object,
             K_bodies=settings.K_bodies,
             joint_damping=settings.joint_damping,
