@@ -18,6 +18,7 @@ after the fields are parsed and may return a completed copy (derived defaults fi
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import json
 import math
@@ -104,21 +105,21 @@ def _type_name(value: object) -> str:
     return type(value).__name__
 
 
-class Kind:
-    """What values a field accepts; subclasses implement :meth:`parse`, :meth:`dump`,
-    :meth:`describe`."""
+class Kind(abc.ABC):
+    """What values a field accepts; subclasses implement :meth:`parse` and :meth:`describe`
+    (and :meth:`dump` when the stored form is not plain TOML)."""
 
+    @abc.abstractmethod
     def parse(self, value: object, path: str) -> Any:
         """Check ``value`` (raw TOML) and return the stored form, or raise ConfigError."""
-        raise NotImplementedError
 
     def dump(self, value: Any) -> Any:
         """The stored form back to plain TOML-able values."""
         return value
 
+    @abc.abstractmethod
     def describe(self) -> str:
         """What is allowed, for error messages and docs."""
-        raise NotImplementedError
 
 
 class Number(Kind):
