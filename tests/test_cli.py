@@ -28,7 +28,10 @@ def _run(*argv: str) -> tuple[int, str, str]:
 def test_list_shows_scenarios_and_controllers() -> None:
     code, out, err = _run("list")
     assert code == 0 and err == ""
-    assert re.search(r"^  brahmi2013  Brahmi et al\. 2013", out, re.MULTILINE)
+    # Names are padded to the longest built-in name (the reconfiguration scenarios are longer).
+    assert re.search(r"^  brahmi2013 +Brahmi et al\. 2013", out, re.MULTILINE)
+    for name in ("three_robots_one_fails", "payload_triples", "join_midway", "six_robots"):
+        assert re.search(rf"^  {name} +\S", out, re.MULTILINE), name
     for name in ("paper", "zhu", "fixed", "oracle", "pd"):
         assert re.search(rf"^  {name} +\S", out, re.MULTILINE), name
 

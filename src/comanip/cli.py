@@ -27,7 +27,13 @@ from pathlib import Path
 from typing import Any, NoReturn, TextIO
 
 from comanip.errors import ComanipError, ConfigError
-from comanip.results import SimResult, format_metric_table, load_result, save_result
+from comanip.results import (
+    SimResult,
+    format_event_table,
+    format_metric_table,
+    load_result,
+    save_result,
+)
 
 __all__ = ["EXIT_CONFIG", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "EXIT_OK", "main"]
 
@@ -215,7 +221,11 @@ def _cmd_run(ctx: _Context) -> int:
         from comanip.plots import plot_result
 
         n_fig = len(plot_result(result, out, formats))
-    print(format_metric_table([(sc.controller.name, result.metrics())]), file=ctx.out)
+    metrics = result.metrics()
+    print(format_metric_table([(sc.controller.name, metrics)]), file=ctx.out)
+    events = format_event_table([(sc.controller.name, metrics)])
+    if events:
+        print(f"\nevents (position error |e_pos| before / after each):\n{events}", file=ctx.out)
     figs = f", {n_fig} figure files in {out / 'figures'}" if n_fig else ""
     print(
         f"wrote {out}: result.npz, meta.json, metrics.json, timeseries.csv{figs} "
@@ -314,6 +324,9 @@ def _cmd_compare(ctx: _Context) -> int:
         if _exit_code(result) == EXIT_INTERRUPTED:
             break
     print(format_metric_table(rows), file=ctx.out)
+    events = format_event_table(rows)
+    if events:
+        print(f"\nevents (position error |e_pos| before / after each):\n{events}", file=ctx.out)
     fig_dir = out if out is not None else Path("results") / base.scenario.name
     if out is not None:
         fig_dir.mkdir(parents=True, exist_ok=True)

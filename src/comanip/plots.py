@@ -6,7 +6,13 @@
 * ``fig5_errors``: the tracking errors, one panel and scale per axis (paper Fig. 5), and
   ``errors_log``: |e| on a log scale, since the errors are ~1e-4 m and below;
 * ``theta_hat``: θ̂ of the object and of every body against the true values (dashed);
-* ``torques``, ``wrenches`` (grasp wrenches and their internal part), ``grasp_residual``.
+* ``torques``, ``wrenches`` (grasp wrenches and their internal part), ``grasp_residual``;
+* for a run with events (:data:`EVENT_FIGURES`): ``load_shares``, each robot's vertical grasp
+  force and its share of the total, measured and as the controller asked; ``object_mass``, the
+  estimated object mass against the true one (which a payload change moves).
+
+Every time axis marks the applied events (solid vertical lines: red a release, green an attach,
+purple a payload change) and when the controller was told of them (dotted, same colour).
 
 Each is written as PNG and PDF into ``DIR/figures/``. Figures are made with matplotlib's
 object-oriented API (``matplotlib.figure.Figure``, no pyplot), so nothing needs a display and no
@@ -29,6 +35,7 @@ from numpy.typing import NDArray
 from comanip.results import AXES, SimResult
 
 __all__ = [
+    "EVENT_FIGURES",
     "FIGURES",
     "plot_comparison",
     "plot_result",
@@ -59,6 +66,31 @@ _ERROR_LABELS = {"x": "e_x [m]", "y": "e_y [m]", "z": "e_z [m]", "beta": "e_β [
 _MAX_POINTS = 2500
 _TINY = 1e-300  # floor for log scales (an exact zero would vanish from the plot)
 _DPI = 120
+
+
+_EVENT_COLOURS = {"release": "#c0392b", "attach": "#1e8449", "payload_change": "#7d3c98"}
+
+
+def _events(result: SimResult) -> list[tuple[float, str, int | None]]:
+    """(time, kind, robot) of the applied events of a run."""
+    out = []
+    for ev in result.meta.get("events", []) or []:
+        if isinstance(ev, Mapping) and "time" in ev:
+            out.append((float(ev["time"]), str(ev.get("kind", "")), ev.get("robot")))
+    return out
+
+
+def _mark_events(ax: Any, result: SimResult, label: bool = False) -> None:
+    """Vertical lines at the events (solid) and at their detection by the controller (dotted);
+    with ``label`` the solid lines are named in the legend."""
+    for t_e, kind, robot in _events(result):
+        colour = _EVENT_COLOURS.get(kind, "0.3")
+        who = "" if robot is None else f" {_robot_label(result, int(robot))}"
+        ax.axvline(t_e, color=colour, lw=0.9, alpha=0.8, label=f"{kind}{who}" if label else None)
+    for det in result.meta.get("detections", []) or []:
+        if isinstance(det, Mapping) and "time" in det:
+            colour = _EVENT_COLOURS.get(str(det.get("kind", "")), "0.3")
+            ax.axvline(float(det["time"]), color=colour, lw=0.9, ls=":", alpha=0.8)
 
 
 def _stride(n: int) -> slice:
@@ -115,6 +147,7 @@ def fig_tracking(result: SimResult) -> Figure:
             break
         ax.plot(t, result.X_d[k, j], "k--", lw=1.2, label="desired")
         ax.plot(t, result.X_o[k, j], "C3-", lw=1.0, label="actual")
+        _mark_events(ax, result)
         ax.set_ylabel(_AXIS_LABELS[name])
         ax.grid(True, alpha=0.3)
     for ax in axes[-1]:
@@ -135,6 +168,7 @@ def fig_errors(result: SimResult) -> Figure:
             break
         ax.plot(t, result.error[k, j], "C0-", lw=1.0)
         ax.axhline(0.0, color="k", lw=0.5)
+        _mark_events(ax, result)
         ax.set_ylabel(_ERROR_LABELS[name])
         ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
         ax.grid(True, alpha=0.3)
@@ -156,6 +190,7 @@ def fig_errors_log(result: SimResult) -> Figure:
     ax.semilogy(
         t, np.maximum(np.linalg.norm(e[:, :3], axis=1), _TINY), "k-", lw=1.2, label="|e_pos| [m]"
     )
+    _mark_events(ax, result, label=True)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|error| [m] or [rad]")
     _log_limits(ax, e)
@@ -214,6 +249,7 @@ def fig_theta_hat(result: SimResult) -> Figure:
             ax.plot(t, th[k, j], color=colours[j % 13], lw=1.0)
             if true is not None and true[j] != 0.0:
                 ax.axhline(true[j], color=colours[j % 13], lw=0.8, ls="--")
+        _mark_events(ax, result)
         ax.set_title(label, fontsize="medium")
         ax.set_ylabel("θ̂ [SI]")
         ax.grid(True, alpha=0.3)
@@ -245,6 +281,7 @@ def fig_torques(result: SimResult) -> Figure:
         names = ["τ_R (wheel)", "τ_L (wheel)", *(f"τ_{j + 1}" for j in range(tau.shape[1] - 2))]
         for j, nm in enumerate(names):
             ax.plot(t, tau[k, j], lw=1.0, label=nm)
+        _mark_events(ax, result)
         ax.set_ylabel("torque [N·m]")
         ax.set_title(_robot_label(result, i), fontsize="medium")
         ax.grid(True, alpha=0.3)
@@ -270,6 +307,7 @@ def fig_wrenches(result: SimResult) -> Figure:
             nm = names[j] if j < len(names) else f"f{j}"
             ax.plot(t, f[:, j], color=f"C{j}", lw=1.0, label=nm)
             ax.plot(t, fi[:, j], color=f"C{j}", lw=0.8, ls="--")
+        _mark_events(ax, result)
         ax.set_ylabel("wrench [N], [N·m]")
         ax.set_title(f"{_robot_label(result, i)} (dashed: internal part)", fontsize="medium")
         ax.grid(True, alpha=0.3)
@@ -306,11 +344,100 @@ def fig_grasp_residual(result: SimResult) -> Figure:
                 label=f"{_robot_label(result, i)} |yaw| [rad]",
             )
     _log_limits(ax, res)
+    _mark_events(ax, result)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|residual| [m] or [rad]")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small", ncol=res.shape[1], loc="lower right")
     ax.set_title(_title(result, "Grasp constraint residual"))
+    return fig
+
+
+def fig_load_shares(result: SimResult) -> Figure:
+    """Who carries the object: each robot's vertical grasp force f_z (top) and its share
+    ``f_z,i / Σ_j f_z,j`` of the total (bottom; dashed: the share the controller asked for,
+    ``f_d,z,i / Σ_j f_d,z,j``), with the events marked."""
+    fig = Figure(figsize=(9.0, 6.5), layout="constrained")
+    ax_f, ax_s = fig.subplots(2, 1, sharex=True)
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    fz = result.grasp_wrenches[k, :, 2]
+    total = np.sum(fz, axis=1)
+    f_d = result.extras.get("f_d")
+    fdz = None if f_d is None else np.asarray(f_d)[k, :, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = fz / np.where(total != 0.0, total, np.nan)[:, None]
+        d_share = None
+        if fdz is not None:
+            d_total = np.sum(fdz, axis=1)
+            d_share = fdz / np.where(d_total != 0.0, d_total, np.nan)[:, None]
+    for i in range(result.n_robots):
+        name = _robot_label(result, i)
+        ax_f.plot(t, fz[:, i], color=f"C{i}", lw=1.0, label=name)
+        ax_s.plot(t, share[:, i], color=f"C{i}", lw=1.0, label=f"{name} (measured)")
+        if d_share is not None:
+            ax_s.plot(t, d_share[:, i], color=f"C{i}", lw=0.8, ls="--")
+    ax_f.plot(t, total, "k-", lw=0.8, label="total")
+    _mark_events(ax_f, result, label=True)
+    _mark_events(ax_s, result)
+    ax_f.set_ylabel("f_z [N] (on the object)")
+    ax_s.set_ylabel("share of Σ f_z")
+    ax_s.set_xlabel("t [s]")
+    for ax in (ax_f, ax_s):
+        ax.grid(True, alpha=0.3)
+    ax_f.legend(fontsize="small", ncol=3, loc="best")
+    ax_s.set_title(
+        "solid: measured (plant); dashed: asked by the controller (f_d)", fontsize="small"
+    )
+    fig.suptitle(_title(result, "Load shares"))
+    return fig
+
+
+def _true_object_mass(result: SimResult) -> tuple[FloatArray, FloatArray] | None:
+    """(times, masses) of the true object mass as a step function: the scenario's mass, then
+    each payload change's (``mass``, or ``mass_factor`` times the mass before)."""
+    mass = result.scenario.get("payload", {}).get("mass")
+    if mass is None:
+        return None
+    t0 = float(result.t[0]) if result.n_samples else 0.0
+    times, masses = [t0], [float(mass)]
+    changes = [
+        e
+        for e in result.meta.get("events", []) or []
+        if isinstance(e, Mapping) and e.get("kind") == "payload_change"
+    ]
+    for ev in sorted(changes, key=lambda e: float(e["time"])):
+        new = ev.get("mass")
+        if new is None and ev.get("mass_factor") is not None:
+            new = float(ev["mass_factor"]) * masses[-1]
+        if new is not None:
+            times.append(float(ev["time"]))
+            masses.append(float(new))
+    times.append(float(result.t[-1]) if result.n_samples else times[-1])
+    masses.append(masses[-1])
+    return np.array(times), np.array(masses)
+
+
+def fig_object_mass(result: SimResult) -> Figure:
+    """The object's estimated mass m̂_o (θ̂_o[0]) against the true mass (a step at every
+    payload change; dashed: the projection bounds), with the events marked."""
+    fig = Figure(figsize=(8.0, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    k = _stride(result.n_samples)
+    ax.plot(result.t[k], result.theta_hat_object[k, 0], "C0-", lw=1.2, label="estimate m̂_o")
+    truth = _true_object_mass(result)
+    if truth is not None:
+        ax.step(truth[0], truth[1], "k-", where="post", lw=1.0, label="true mass")
+    for key in ("theta_lower_object", "theta_upper_object"):
+        bound = result.extras.get(key)
+        if bound is not None and np.size(bound):
+            ax.axhline(float(np.asarray(bound)[0]), color="0.5", lw=0.8, ls="--")
+    _mark_events(ax, result, label=True)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("object mass [kg]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small", loc="best")
+    ax.set_title(_title(result, "Object mass: estimate and truth (dashed: bounds)"))
     return fig
 
 
@@ -325,6 +452,12 @@ FIGURES: dict[str, Callable[[SimResult], Figure]] = {
     "grasp_residual": fig_grasp_residual,
 }
 """Figure names and their makers (``plot_result`` writes all of them)."""
+
+EVENT_FIGURES: dict[str, Callable[[SimResult], Figure]] = {
+    "load_shares": fig_load_shares,
+    "object_mass": fig_object_mass,
+}
+"""Figures ``plot_result`` adds for a run with events."""
 
 
 def save_figure(fig: Figure, base: Path, formats: Iterable[str] = ("png", "pdf")) -> list[Path]:
@@ -355,16 +488,19 @@ def plot_result(
     formats: Sequence[str] = ("png", "pdf"),
     names: Iterable[str] | None = None,
 ) -> list[Path]:
-    """Write the figures of :data:`FIGURES` (or only ``names``) into ``directory/figures``.
+    """Write the figures of :data:`FIGURES` -- and of :data:`EVENT_FIGURES` for a run with
+    events -- (or only ``names``) into ``directory/figures``.
 
     A run with no samples gets no figures. Returns the paths written.
     """
     if result.n_samples == 0:
         return []
     out_dir = Path(directory) / "figures"
+    makers = {**FIGURES, **EVENT_FIGURES}
+    default = list(FIGURES) + (list(EVENT_FIGURES) if _events(result) else [])
     written: list[Path] = []
-    for name in names if names is not None else FIGURES:
-        fig = FIGURES[name](result)
+    for name in names if names is not None else default:
+        fig = makers[name](result)
         written += save_figure(fig, out_dir / name, formats)
     return written
 
@@ -385,6 +521,7 @@ def fig_comparison(results: Mapping[str, SimResult]) -> Figure:
         status = "" if res.success else " (failed)"
         for ax, s in zip(axes, series, strict=False):
             ax.semilogy(t, np.maximum(s, _TINY), color=f"C{c}", lw=0.9, label=label + status)
+    first_run = next((r for r in results.values() if r.n_samples), None)
     for ax, name in zip(axes, panels, strict=False):
         unit = "[rad]" if name == "beta" else "[m]"
         ax.set_ylabel(f"|e_{'β' if name == 'beta' else name}| {unit}")
@@ -392,6 +529,8 @@ def fig_comparison(results: Mapping[str, SimResult]) -> Figure:
         lines = [ln.get_ydata() for ln in ax.get_lines()]
         if lines:
             _log_limits(ax, np.concatenate([np.asarray(v, dtype=float) for v in lines]))
+        if first_run is not None:  # the same scenario: the first run's events stand for all
+            _mark_events(ax, first_run)
     axes[-1].set_visible(False)
     axes[-2].set_xlabel("t [s]")
     axes[-3].set_xlabel("t [s]")

@@ -27,10 +27,36 @@ metrics.json (a contract other tools read; more keys may be added, none removed)
      "max_grasp_residual": float,            max over t, grasps and axes of |residual|
      "theta_hat": {"at_bounds": int,         final θ̂ entries at a projection bound
                    "n_parameters": int, "min": float, "max": float},
-     "final_time": float, "n_samples": int, "controller": str, "scenario": str}
+     "final_time": float, "n_samples": int, "controller": str, "scenario": str,
+     "events": [EVENT, ...]}                 one entry per applied event (empty without events)
 
-Errors are ``e = X_d - X_o`` (β wrapped to [-π, π)). Non-finite samples (the failure step of a
-diverged run) are left out of the reductions; a value that cannot be computed is ``null``.
+    EVENT = {"kind": str, "time": float, "robot": int | null,
+             "detection_time": float | null,    when the controller was told (release/attach)
+             "before": {"rms", "max_abs"},       |e_pos| over [0, t_e)
+             "after": {"rms", "max_abs", "rms_last_2s"},   |e_pos| over [t_e, end]
+             "peak_after": float,                max |e_pos| over [t_e, end]
+             "transient_peak": float, "transient_peak_time_s": float,
+                                                 max |e_pos| over [t_e, t_e + 1 s], and when
+                                                 (seconds after t_e)
+             "time_to_1mm_s": float | null,      from t_e until |e_pos| stays below 1 mm to the
+                                                 end (0: never reached 1 mm; null: still above)
+             "pre_event_level": float | null,    max |e_pos| over the 1 s before t_e
+             "recovery_time_s": float | null,    from t_e until |e_pos|, after the transient
+                                                 peak, is back under 2 × pre_event_level (0: the
+                                                 peak stayed under it; null: never back)
+             "vertical_force_before": [f_z per robot],    means over the 0.5 s before t_e
+             "vertical_force_after": [f_z per robot],     ... over the last 0.5 s before the next
+                                                 event (or the end)
+             "vertical_share_before", "vertical_share_after": [f_z,i / Σ f_z],
+             "desired_vertical_share_after": [the controller's f_d,z,i / Σ f_d,z],
+             "equal_share_deviation_after": float | null}
+                                                 max over the attached grasps of
+                                                 |f_i − (W⁺ W f)_i| / |(W⁺ W f)_i| (equal-sharing
+                                                 W⁺ over the attached grasps) in that window
+
+Errors are ``e = X_d - X_o`` (β wrapped to [-π, π)); ``e_pos`` is its x, y, z part. Non-finite
+samples (the failure step of a diverged run) are left out of the reductions; a value that cannot
+be computed is ``null``.
 """
 
 from __future__ import annotations
@@ -60,6 +86,8 @@ __all__ = [
     "SimResult",
     "axis_metrics",
     "compute_metrics",
+    "event_metrics",
+    "format_event_table",
     "format_metric_table",
     "load_result",
     "save_result",
@@ -80,6 +108,18 @@ FORMAT_VERSION = 1
 # An estimate within this (relative to the bound's scale) of a bound counts as at the bound:
 # the discrete projection clips exactly, so only rounding separates them.
 _BOUND_TOL = 1e-12
+
+# Event metrics: the settling threshold asked for (1 mm); the window before an event that sets
+# its "pre-event level" and the window after it that holds its transient (both long against the
+# 20 ms detection delay and the ~0.1 s transients, short against the 4-20 s between events and
+# the trajectory's own slow changes of the error); the factor over the pre-event level that counts
+# as recovered (the error of a moving trajectory drifts by tens of % over a second by itself);
+# the window over which grasp forces are averaged (long against an attach's impact transient).
+EVENT_THRESHOLD = 1e-3
+PRE_EVENT_WINDOW = 1.0
+TRANSIENT_WINDOW = 1.0
+RECOVERY_FACTOR = 2.0
+LOAD_WINDOW = 0.5
 
 
 def tracking_error(X_d: FloatArray, X_o: FloatArray, task_dim: int = 4) -> FloatArray:
@@ -306,7 +346,192 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "n_samples": n,
         "controller": result.controller,
         "scenario": result.name,
+        "events": event_metrics(result),
     }
+
+
+def _settling_time(t: FloatArray, e: FloatArray, t_e: float, level: float) -> float | None:
+    """Seconds after ``t_e`` from which ``e`` stays below ``level`` to the end of the series
+    (0 if it never reaches it; None if the last finite sample is at or above it)."""
+    above = np.flatnonzero(np.isfinite(e) & (e >= level))
+    if above.size == 0:
+        return 0.0
+    last = int(above[-1])
+    finite = np.flatnonzero(np.isfinite(e))
+    if last == int(finite[-1]):
+        return None
+    return float(t[last + 1] - t_e)
+
+
+def _window_mean(x: FloatArray, mask: NDArray[np.bool_]) -> FloatArray | None:
+    rows = x[mask]
+    rows = rows[np.all(np.isfinite(rows.reshape(rows.shape[0], -1)), axis=1)]
+    return None if rows.shape[0] == 0 else np.asarray(np.mean(rows, axis=0))
+
+
+def _shares(fz: FloatArray | None) -> list[float | None] | None:
+    if fz is None:
+        return None
+    total = float(np.sum(fz))
+    if not (math.isfinite(total) and abs(total) > 0.0):
+        return None
+    return [_finite_or_none(float(v) / total) for v in fz]
+
+
+def _as_list(x: FloatArray | None) -> list[float | None] | None:
+    return None if x is None else [_finite_or_none(float(v)) for v in x]
+
+
+def event_metrics(result: SimResult) -> list[dict[str, Any]]:
+    """The ``"events"`` entries of the metrics (module docstring), one per applied event.
+
+    The events are those the runner applied (``meta["events"]``, in time order), the detection
+    times those it reported (``meta["detections"]``). Grasp forces are the plant's measured
+    grasp wrenches; the equal-share comparison uses the recorded internal part (over the grasps
+    attached at each sample) -- ``f - internal`` is the equal-sharing ``W⁺ W f``.
+    """
+    events = [e for e in result.meta.get("events", []) or [] if isinstance(e, Mapping)]
+    if not events or result.n_samples == 0:
+        return []
+    t = np.asarray(result.t, dtype=float)
+    e_pos = np.linalg.norm(result.error[:, :3], axis=1)
+    f = np.asarray(result.grasp_wrenches, dtype=float)
+    f_int = np.asarray(result.internal_wrenches, dtype=float)
+    f_d = result.extras.get("f_d")
+    detections = [d for d in result.meta.get("detections", []) or [] if isinstance(d, Mapping)]
+    times = sorted(float(e["time"]) for e in events)
+    slack = 1e-9 * max(1.0, abs(float(t[-1])))
+    out: list[dict[str, Any]] = []
+    for ev in sorted(events, key=lambda e: float(e["time"])):
+        t_e = float(ev["time"])
+        robot = ev.get("robot")
+        later = [x for x in times if x > t_e + slack]
+        t_next = later[0] if later else math.inf
+        before = t < t_e - slack
+        after = t >= t_e - slack
+        detected = [
+            float(d["time"])
+            for d in detections
+            if d.get("kind") == ev.get("kind")
+            and d.get("robot") == robot
+            and float(d["time"]) >= t_e - slack
+        ]
+        pre = before & (t >= t_e - PRE_EVENT_WINDOW - slack)
+        pre_level = _max_abs(e_pos[pre]) if pre.any() else math.nan
+        seg = after & (t < t_next - slack)
+        t_seg_end = float(t[seg][-1]) if seg.any() else t_e
+        load_before = before & (t >= t_e - LOAD_WINDOW - slack)
+        load_after = seg & (t >= t_seg_end - LOAD_WINDOW - slack)
+        fz_before = _window_mean(f[:, :, 2], load_before)
+        fz_after = _window_mean(f[:, :, 2], load_after)
+        fd_after = None if f_d is None else _window_mean(np.asarray(f_d)[:, :, 2], load_after)
+        deviation: float | None = None
+        f_mean = _window_mean(f, load_after)
+        int_mean = _window_mean(f_int, load_after)
+        if f_mean is not None and int_mean is not None:
+            equal = f_mean - int_mean
+            norms = np.linalg.norm(equal, axis=1)
+            held = norms > 0.0  # an open grasp has neither a wrench nor a share
+            if held.any():
+                deviation = _finite_or_none(
+                    float(np.max(np.linalg.norm(int_mean[held], axis=1) / norms[held]))
+                )
+        e_after = e_pos[after]
+        t_after = t[after]
+        peak = _max_abs(e_after)
+        window = np.isfinite(e_after) & (t_after <= t_e + TRANSIENT_WINDOW + slack)
+        peak_time = math.nan
+        transient = math.nan
+        recovery: float | None = None
+        if window.any():
+            j = int(np.flatnonzero(window)[np.argmax(e_after[window])])
+            transient, peak_time = float(e_after[j]), float(t_after[j] - t_e)
+            if math.isfinite(pre_level):
+                level = RECOVERY_FACTOR * pre_level
+                back = np.flatnonzero(np.isfinite(e_after[j:]) & (e_after[j:] <= level))
+                if transient <= level:
+                    recovery = 0.0
+                elif back.size:
+                    recovery = float(t_after[j + int(back[0])] - t_e)
+        out.append(
+            {
+                "kind": str(ev.get("kind", "")),
+                "time": t_e,
+                "robot": None if robot is None else int(robot),
+                "detection_time": detected[0] if detected else None,
+                "before": {
+                    "rms": _finite_or_none(_rms(e_pos[before])),
+                    "max_abs": _finite_or_none(_max_abs(e_pos[before])),
+                },
+                "after": {
+                    k: v
+                    for k, v in axis_metrics(t_after, e_after, 2.0).items()
+                    if k in ("rms", "max_abs", "rms_last_2s")
+                },
+                "peak_after": _finite_or_none(peak),
+                "transient_peak": _finite_or_none(transient),
+                "transient_peak_time_s": _finite_or_none(peak_time),
+                "time_to_1mm_s": _settling_time(t_after, e_after, t_e, EVENT_THRESHOLD)
+                if e_after.size
+                else None,
+                "pre_event_level": _finite_or_none(pre_level),
+                "recovery_time_s": recovery,
+                "vertical_force_before": _as_list(fz_before),
+                "vertical_force_after": _as_list(fz_after),
+                "vertical_share_before": _shares(fz_before),
+                "vertical_share_after": _shares(fz_after),
+                "desired_vertical_share_after": _shares(fd_after),
+                "equal_share_deviation_after": deviation,
+            }
+        )
+    return out
+
+
+def format_event_table(rows: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
+    """A plain-text table of the event metrics, one line per (label, event) of every
+    (label, metrics dict); empty when no run has events."""
+    header = (
+        "controller",
+        "event",
+        "rms pos before",
+        "rms pos after",
+        "peak ≤1 s after [m]",
+        "at [s]",
+        "to < 1 mm [s]",
+        "recovery [s]",
+        "f_z shares after",
+    )
+    body = []
+    for label, m in rows:
+        for ev in m.get("events", []) or []:
+            robot = "" if ev.get("robot") is None else f" robots[{ev['robot']}]"
+            shares = ev.get("vertical_share_after")
+            shown = "-" if not shares else " ".join(_fmt(x, ".3f") for x in shares)
+            body.append(
+                (
+                    label,
+                    f"{ev.get('kind')}{robot} @ {ev.get('time', 0.0):g} s",
+                    _fmt(ev.get("before", {}).get("rms")),
+                    _fmt(ev.get("after", {}).get("rms")),
+                    _fmt(ev.get("transient_peak")),
+                    _fmt(ev.get("transient_peak_time_s"), ".3f"),
+                    _fmt(ev.get("time_to_1mm_s"), ".3f"),
+                    _fmt(ev.get("recovery_time_s"), ".3f"),
+                    shown,
+                )
+            )
+    if not body:
+        return ""
+    widths = [max(len(r[j]) for r in (header, *body)) for j in range(len(header))]
+    lines = [
+        "  ".join(
+            c.ljust(w) if j < 2 else c.rjust(w)
+            for j, (c, w) in enumerate(zip(row, widths, strict=True))
+        )
+        for row in (header, *body)
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
 
 
 def _fmt(x: float | None, spec: str = ".3e") -> str:

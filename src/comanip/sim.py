@@ -20,9 +20,28 @@ and returns a :class:`~comanip.results.SimResult` with ``success = False``, a me
 time, step and quantity, and the data up to the failure: the failing sample itself is recorded
 (its state as it was, the command columns NaN) so the last recorded time is the failure time.
 
-Events are dispatched by kind through :data:`EVENT_HANDLERS` (a later issue adds kinds). An event
-applies at the first control instant ``t_k >= time``. A controller that has a method
-``on_event(kind, robot, t)`` is told ``detection_delay`` after a release or attach.
+Events are dispatched by kind through :data:`EVENT_HANDLERS`. An event applies at the first
+control instant ``t_k >= time``. A controller that has a method ``on_event(kind, robot, t)`` is
+told ``detection_delay`` after a release or attach (``meta["detections"]`` lists when).
+
+Reconfiguration (docs/reconfiguration.md):
+
+* ``release`` -- the plant drops the grasp (:meth:`~comanip.plant.Plant.release`) and, from that
+  control step on, the robot's command is replaced by its safe stop
+  (:class:`comanip.control.SafeStop`: platform braking, arm held with damping and gravity
+  compensation from the CONTROLLER's estimates of that robot at that step, not the plant's
+  truth). The controller still assigns the robot its share until it is told.
+* ``attach`` -- a plastic impact within ``tolerance`` (:meth:`~comanip.plant.Plant.attach`); the
+  guard tolerates the closing gap until the Baumgarte terms have pulled it in. A safe stop of that
+  robot ends when the controller is told (it drives the robot again from then on).
+* ``payload_change`` -- the plant's object inertia is replaced (``mass`` / ``inertia``, or
+  ``mass_factor`` times the truth just before); the controller is not told.
+* A robot with ``attached = false`` at the start: after ``controller.reset`` the runner calls
+  ``controller.set_grasp_active(i, False)`` (a controller without it cannot run the scenario).
+
+Runs with events or open grasps also record the plant's attachment mask per sample
+(``extras["attached"]``, 1.0 / 0.0); the internal wrenches are then the internal part over the
+attached grasps of each sample.
 """
 
 from __future__ import annotations
@@ -38,6 +57,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from comanip.control.safe_stop import SafeStop
 from comanip.errors import ComanipError, ConfigError, SimulationDivergedError, SingularityError
 from comanip.payload import Payload, internal_part
 from comanip.plant import Plant, PlantState
@@ -45,7 +65,8 @@ from comanip.results import SimResult, tracking_error, versions
 from comanip.rigid_body import RigidBodyInertia
 from comanip.scenario.build import BuiltScenario
 from comanip.scenario.model import scenario_to_dict
-from comanip.signals import Measurement
+from comanip.signals import Command, Measurement
+from comanip.spatial import GRAVITY
 
 __all__ = ["EVENT_HANDLERS", "RunContext", "guard_state", "internal_wrenches", "simulate"]
 
@@ -64,10 +85,18 @@ class RunContext:
     # Per grasp, extra residual the guard tolerates after an attach (the grip closes on a grasp
     # up to the attach tolerance away; the plant's Baumgarte terms then pull it in).
     residual_allowance: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    # Released robots whose command the runner replaces by their safe stop (None: to be built
+    # at this control step, after the controller's step, from its estimates of that step).
+    stopped: dict[int, SafeStop | None] = dataclasses.field(default_factory=dict)
+    # When the controller was told of each release/attach: (t, kind, robot).
+    detections: list[tuple[float, str, int]] = dataclasses.field(default_factory=list)
+    # What a handler reports about the event it applied (merged into its log entry).
+    event_info: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def _release(event: Any, ctx: RunContext) -> None:
     ctx.state = ctx.plant.release(ctx.state, event.robot)
+    ctx.stopped[event.robot] = None
     ctx.notifications.append((event.time + event.detection_delay, "release", event.robot))
 
 
@@ -75,13 +104,20 @@ def _attach(event: Any, ctx: RunContext) -> None:
     ctx.state = ctx.plant.attach(ctx.state, event.robot, event.tolerance)
     gap = float(np.max(np.abs(ctx.plant.grasp_residual(ctx.state)[event.robot])))
     ctx.residual_allowance[event.robot] = 2.0 * gap
+    ctx.event_info["gap"] = gap  # how far the grip closed from its grasp point (m or rad)
     ctx.notifications.append((event.time + event.detection_delay, "attach", event.robot))
 
 
 def _payload_change(event: Any, ctx: RunContext) -> None:
     old = ctx.plant.payload.inertia
-    inertia = old.inertia if event.inertia is None else np.array(event.inertia, dtype=float)
-    ctx.plant = ctx.plant.with_payload_inertia(RigidBodyInertia(event.mass, old.com, inertia))
+    factor = getattr(event, "mass_factor", None)
+    if factor is not None:  # the same body, denser: mass and inertia tensor scale together
+        mass = factor * old.mass
+        inertia = factor * old.inertia if event.inertia is None else np.array(event.inertia)
+    else:
+        mass = event.mass
+        inertia = old.inertia if event.inertia is None else np.array(event.inertia, dtype=float)
+    ctx.plant = ctx.plant.with_payload_inertia(RigidBodyInertia(mass, old.com, inertia))
 
 
 EVENT_HANDLERS: dict[str, Callable[[Any, RunContext], None]] = {
@@ -216,7 +252,9 @@ def _add_noise(meas: Measurement, noise: Any, rng: np.random.Generator) -> Measu
     )
 
 
-def internal_wrenches(payload: Payload, X_o: FloatArray, f: FloatArray) -> FloatArray:
+def internal_wrenches(
+    payload: Payload, X_o: FloatArray, f: FloatArray, attached: FloatArray | None = None
+) -> FloatArray:
     """The internal part ``f - W⁺ W f`` (equal-sharing W⁺, :func:`comanip.payload.internal_part`)
     of every sample's grasp wrenches at once.
 
@@ -226,6 +264,11 @@ def internal_wrenches(payload: Payload, X_o: FloatArray, f: FloatArray) -> Float
         Object poses.
     f : ndarray, shape (n, N, k)
         Grasp wrenches.
+    attached : ndarray, shape (n, N), optional
+        Which grasps were attached at each sample (nonzero: attached; default all). The internal
+        part of a sample is taken over its attached grasps (W and W⁺ of those only): an open
+        grasp transmits nothing, and the equal share the full W⁺ would give it is not an
+        internal wrench. Open grasps get zero rows.
 
     Returns
     -------
@@ -253,10 +296,19 @@ def internal_wrenches(payload: Payload, X_o: FloatArray, f: FloatArray) -> Float
     W[:, 0, :, 0] = W[:, 1, :, 1] = W[:, 2, :, 2] = W[:, 3, :, 3] = 1.0
     W[:, 3, :, 0] = -ry
     W[:, 3, :, 1] = rx
+    fv = f[ok]
+    if attached is not None:
+        # Open grasps: zero blocks of W (and of f), so W Wᵀ sums over the attached ones only.
+        mask = (np.asarray(attached, dtype=float)[ok] != 0.0).astype(float)
+        W = W * mask[:, None, :, None]
+        fv = fv * mask[:, :, None]
     W = W.reshape(m, 4, 4 * N)
-    fv = f[ok].reshape(m, 4 * N)
+    fv = fv.reshape(m, 4 * N)
     F_o = np.einsum("mij,mj->mi", W, fv)
-    lam = np.linalg.solve(W @ np.swapaxes(W, 1, 2), F_o[..., None])[..., 0]
+    G = W @ np.swapaxes(W, 1, 2)
+    none = ~np.any(G != 0.0, axis=(1, 2))  # no grasp attached: nothing is internal
+    G[none] = np.eye(4)
+    lam = np.linalg.solve(G, F_o[..., None])[..., 0]
     out[ok] = (fv - np.einsum("mji,mj->mi", W, lam)).reshape(m, N, 4)
     return out
 
@@ -328,6 +380,10 @@ def simulate(
     rng = np.random.default_rng(noise.seed) if noise.enabled else None
     events = list(sc.events)
     N = built.plant.n_robots
+    open_at_start = [i for i, a in enumerate(built.initial_state.attached) if not a]
+    # The attachment mask is recorded only where it can change (no cost for the others).
+    track_attached = bool(events) or bool(open_at_start)
+    ctrl_gravity = float(built.controller_options.get("gravity", GRAVITY))
 
     if progress is None:
         stream = progress_file if progress_file is not None else sys.stderr
@@ -358,6 +414,8 @@ def simulate(
             rec.put(row, f"q_{i}", state.q[i])
             rec.put(row, f"zeta_{i}", state.zeta[i])
         rec.put(row, "grasp_residual", residual)
+        if track_attached:
+            rec.put(row, "attached", state.attached)
         rec.rows = max(rec.rows, row + 1)
 
     try:
@@ -365,6 +423,16 @@ def simulate(
         if rng is not None:
             meas = _add_noise(meas, noise, rng)
         ctrl.reset(meas)
+        if open_at_start:
+            set_active = getattr(ctrl, "set_grasp_active", None)
+            if set_active is None:
+                raise ConfigError(
+                    f"robots[{open_at_start[0]}].attached = false, but controller "
+                    f"{type(ctrl).__name__} has no set_grasp_active(i, active) to leave an open "
+                    "grasp out of its load distribution"
+                )
+            for i in open_at_start:
+                set_active(i, False)
         for k in range(n_steps + 1):
             state = ctx.state
             t = state.t
@@ -392,18 +460,24 @@ def simulate(
                     raise _EventFailedError(
                         f"event {ev.kind} failed at t = {t:.6g} s (step {k}): {exc}"
                     ) from exc
-                ctx.log.append({"time": t, **dataclasses.asdict(ev)})
+                ctx.log.append({"time": t, **dataclasses.asdict(ev), **ctx.event_info})
+                ctx.event_info.clear()
             state = ctx.state
             on_event = getattr(ctrl, "on_event", None)
             while ctx.notifications and min(n[0] for n in ctx.notifications) <= t + 1e-9 * T:
                 ctx.notifications.sort()
                 _, kind, robot = ctx.notifications.pop(0)
+                ctx.detections.append((t, kind, robot))
+                if kind == "attach":
+                    ctx.stopped.pop(robot, None)  # the controller drives it again from now on
                 if on_event is not None:
                     on_event(kind, robot, t)
             meas = ctx.plant.measure(state)
             if rng is not None:
                 meas = _add_noise(meas, noise, rng)
             command = ctrl.step(t, meas)
+            if ctx.stopped:
+                command = _safe_stop_commands(ctx, built, command, meas, ctrl_gravity)
             try:
                 _guard_torques(command.tau, t, k, guards.max_abs)
             except SimulationDivergedError:
@@ -465,6 +539,29 @@ def simulate(
     return _assemble(built, ctrl, rec, success, message, wall, failure, ctx, started, meta)
 
 
+def _safe_stop_commands(
+    ctx: RunContext, built: BuiltScenario, command: Command, meas: Measurement, gravity: float
+) -> Command:
+    """The command with every released robot's torques replaced by its safe stop.
+
+    A stop is built at the control step of its release (the event is applied before the
+    measurement and the controller's step), holding the arm configuration measured then, with
+    the gravity model of the controller's estimates of that robot's bodies used for that step
+    (``diagnostics().theta_hat_bodies[i]``; θ̂(0) of the scenario for a controller that reports
+    none).
+    """
+    tau = list(command.tau)
+    for i, law in ctx.stopped.items():
+        if law is None:
+            theta = np.asarray(ctx.controller.diagnostics(power_flows=False).theta_hat_bodies[i])
+            if theta.size == 0 and built.estimates is not None:
+                theta = np.array([e.theta0 for e in built.estimates[1][i]])
+            law = SafeStop(built.robots[i], theta, meas.q[i], gravity=gravity)
+            ctx.stopped[i] = law
+        tau[i] = law.command(meas.q[i], meas.zeta[i])
+    return Command(tuple(tau))
+
+
 def _assemble(
     built: BuiltScenario,
     ctrl: Any,
@@ -486,6 +583,9 @@ def _assemble(
     X_o = rec.get("X_o", (p,))
     grasp_wrenches = rec.get("grasp_wrenches", (N, k))
     extras: dict[str, FloatArray] = {}
+    attached = rec.get("attached", (N,)) if "attached" in rec.arrays else None
+    if attached is not None:
+        extras["attached"] = attached
     for name in ("V_o_r", "f_d", "s"):
         if name in rec.arrays:
             extras[name] = rec.get(name, ())
@@ -514,6 +614,7 @@ def _assemble(
         "n_steps": sc.scenario.n_steps,
         "substeps": sc.scenario.substeps,
         "events": ctx.log,
+        "detections": [{"time": t, "kind": kd, "robot": i} for t, kd, i in ctx.detections],
         "failure": failure,
         **(dict(meta) if meta else {}),
     }
@@ -528,7 +629,7 @@ def _assemble(
         zeta=tuple(rec.get(f"zeta_{i}", (r.n_dof,)) for i, r in enumerate(robots)),
         tau=tuple(rec.get(f"tau_{i}", (r.n_dof,)) for i, r in enumerate(robots)),
         grasp_wrenches=grasp_wrenches,
-        internal_wrenches=internal_wrenches(built.payload, X_o, grasp_wrenches),
+        internal_wrenches=internal_wrenches(built.payload, X_o, grasp_wrenches, attached),
         grasp_residual=rec.get("grasp_residual", (N, k)),
         theta_hat_object=rec.get("theta_hat_object", (13,)),
         theta_hat_bodies=tuple(

@@ -6,6 +6,11 @@ A controller sees only :class:`comanip.signals.Measurement` s and returns
 :class:`ControllerDiagnostics` after each step. Build one by name with :data:`CONTROLLERS` /
 :func:`make_controller` (accepted options in :data:`CONTROLLER_OPTIONS`) or directly from the
 classes and settings below. The pure recursions are in :mod:`comanip.control.recursion`.
+
+Reconfiguration at run time (a robot lost or added, :mod:`comanip.control.reconfig`): every
+controller implements :class:`ReconfigurableController` (``set_grasp_active``,
+``set_robot_commanded``, ``on_event``), which changes only the load distribution; a released
+robot is stopped by :class:`SafeStop`.
 """
 
 from __future__ import annotations
@@ -14,11 +19,13 @@ from comanip.control.base import (
     BodyEstimate,
     Controller,
     ControllerDiagnostics,
+    ReconfigurableController,
     TruthEstimates,
     default_estimates,
     estimates_from_truth,
 )
 from comanip.control.baselines import GraspPD, PDSettings, make_fixed, make_oracle
+from comanip.control.reconfig import GraspActivity, active_internal_part, active_load_share
 from comanip.control.recursion import RobotRecursion, cut_power_flows, vdc_recursion
 from comanip.control.registry import (
     CONTROLLER_DEFAULTS,
@@ -30,6 +37,7 @@ from comanip.control.registry import (
     ControllerFactory,
     make_controller,
 )
+from comanip.control.safe_stop import SafeStop, SafeStopSettings
 from comanip.control.vdc import PaperVDC, VDCSettings, ZhuSettings, ZhuVDC
 
 __all__ = [
@@ -43,14 +51,20 @@ __all__ = [
     "Controller",
     "ControllerDiagnostics",
     "ControllerFactory",
+    "GraspActivity",
     "GraspPD",
     "PDSettings",
     "PaperVDC",
+    "ReconfigurableController",
     "RobotRecursion",
+    "SafeStop",
+    "SafeStopSettings",
     "TruthEstimates",
     "VDCSettings",
     "ZhuSettings",
     "ZhuVDC",
+    "active_internal_part",
+    "active_load_share",
     "cut_power_flows",
     "default_estimates",
     "estimates_from_truth",

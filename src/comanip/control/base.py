@@ -32,6 +32,7 @@ __all__ = [
     "BodyEstimate",
     "Controller",
     "ControllerDiagnostics",
+    "ReconfigurableController",
     "TruthEstimates",
     "default_estimates",
     "estimates_from_truth",
@@ -59,6 +60,30 @@ class Controller(Protocol):
     def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
         """Internal quantities of the last :meth:`step`; ``power_flows=False`` may skip the
         (costly) virtual power flows, leaving empty arrays in their place."""
+        ...
+
+
+class ReconfigurableController(Controller, Protocol):
+    """A controller that can be told of grasps that open and close at run time (optional).
+
+    Every built-in controller implements it (:class:`comanip.control.reconfig.GraspActivity`).
+    The simulator calls :meth:`on_event` ``detection_delay`` after a release or attach, and
+    :meth:`set_grasp_active` ``(i, False)`` after :meth:`reset` for every robot whose grasp is
+    open at the start; a controller without these methods cannot run such scenarios.
+    """
+
+    def set_grasp_active(self, i: int, active: bool) -> None:
+        """Include or leave out grasp i from the load distribution (only the distribution
+        changes: ``f_d,i = 0``, W⁺ over the active grasps)."""
+        ...
+
+    def set_robot_commanded(self, i: int, commanded: bool) -> None:
+        """Drive robot i or not (zero torques and frozen estimates when not)."""
+        ...
+
+    def on_event(self, kind: str, robot: int, t: float) -> None:
+        """A detected ``"release"`` (drop grasp i, stop commanding robot i) or ``"attach"``
+        (take it back); other kinds are ignored."""
         ...
 
 

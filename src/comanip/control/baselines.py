@@ -19,6 +19,10 @@ grasp-level PD with gravity compensation (``pd``).
   measured grasp-frame pose and ``V_g = J_i ζ_i``. The gravity term is computed by the VDC
   backward recursion with every body's net force set to its gravity wrench ``G_B(θ̂)`` (zero
   velocity and acceleration), which is ``Σ_k J_k^T G_k``.
+
+  Reconfiguration (:mod:`comanip.control.reconfig`): an inactive grasp gets no weight share
+  (W⁺ over the active grasps), its robot keeps tracking its grasp pose of the desired trajectory
+  (the PD already feeds back the grasp pose); a robot not commanded gets zero torques.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from numpy.typing import NDArray
 
 from comanip.control._batch import ChainBatch, grasp_kinematics_4dof, load_share_4dof
 from comanip.control.base import BodyEstimate, ControllerDiagnostics, TruthEstimates
+from comanip.control.reconfig import GraspActivity, active_load_share
 from comanip.control.vdc import PaperVDC, VDCSettings
 from comanip.errors import ConfigError, DimensionError
 from comanip.payload import Payload, grasp_poses
@@ -155,7 +160,7 @@ class PDSettings:
             object.__setattr__(self, "load_weights", w)
 
 
-class GraspPD:
+class GraspPD(GraspActivity):
     """Grasp-level PD plus gravity compensation (module docstring).
 
     Parameters
@@ -210,6 +215,7 @@ class GraspPD:
         self._p_grasp = np.array([g.position for g in payload.grasps])
         self._batches = [ChainBatch([robot]) for robot in self.robots]
         self._last: ControllerDiagnostics | None = None
+        self._init_activity(N)
 
     @property
     def period(self) -> float:
@@ -217,13 +223,15 @@ class GraspPD:
         return self.settings.period
 
     def reset(self, measurement: Measurement) -> None:
-        """Nothing to forget but the last diagnostics (checks the number of robots)."""
+        """Forget the last diagnostics; every grasp active and every robot commanded again
+        (checks the number of robots)."""
         if len(measurement.q) != self._N or len(measurement.zeta) != self._N:
             raise DimensionError(
                 f"measurement must hold one q and one zeta per robot ({self._N}), got "
                 f"{len(measurement.q)} and {len(measurement.zeta)}"
             )
         self._last = None
+        self._reset_activity()
 
     def step(self, t: float, measurement: Measurement) -> Command:
         """The PD command at time t."""
@@ -238,7 +246,11 @@ class GraspPD:
         X_o = np.asarray(m.X_o, dtype=float)
         X_d, V_d, _ = self.trajectory.evaluate(t)
         _, W = grasp_kinematics_4dof(self._p_grasp, X_o, np.asarray(m.V_o, dtype=float))
-        f_share = load_share_4dof(W, self._alpha, np.array([0.0, 0.0, st.object_theta[0] * g, 0.0]))
+        weight = np.array([0.0, 0.0, st.object_theta[0] * g, 0.0])
+        if self._nominal:
+            f_share = load_share_4dof(W, self._alpha, weight)
+        else:
+            f_share = active_load_share(W, self._alpha, self._active, weight)
         X_gd = grasp_poses(self.payload, X_d)
         _, W_d = grasp_kinematics_4dof(self._p_grasp, np.asarray(X_d, float), V_d)
         V_gd = np.einsum("nji,j->ni", W_d, V_d)
@@ -259,7 +271,8 @@ class GraspPD:
             nb = robot.n_bodies
             G_B = gravity_wrench(st.body_thetas[i], g * batch.R_W[0, :nb, 2, :])
             F_cut = batch.backward(G_B[None], batch.tip_wrench(tip[None]))
-            taus.append(batch.actuator_torques(batch.generalized_forces(F_cut))[0])
+            tau = batch.actuator_torques(batch.generalized_forces(F_cut))[0]
+            taus.append(tau if self._commanded[i] else np.zeros_like(tau))
         self._last = ControllerDiagnostics(
             theta_hat_object=st.object_theta.copy(),
             theta_hat_bodies=tuple(th.copy() for th in st.body_thetas),

@@ -32,6 +32,12 @@ One step (DESIGN §5), with ``(X_d, V_d, A_d) = trajectory.evaluate(t)``:
 The controller knows the geometry (the descriptions) and reads no inertia from them: the
 estimates come in the settings (:class:`~comanip.control.base.BodyEstimate`).
 
+Reconfiguration (:mod:`comanip.control.reconfig`, docs/reconfiguration.md): with a grasp left
+out (``set_grasp_active(i, False)``) step 3 uses W⁺ over the active grasps and ``f_d,i = 0``, and
+step 4 adds position feedback on robot i's own grasp to its ``V_g_r`` (and its derivative); a
+robot not commanded (after a release) gets zero torques in step 5 and no adaptation in step 6.
+Everything else, and every step while all grasps are active, is unchanged.
+
 Implementation: the step is the batched form of :func:`comanip.control.recursion.vdc_recursion`
 (robots with the same number of joints stacked, every body's regressor in one product, one
 projected step for all estimates; :mod:`comanip.control._batch`), tested to give the same
@@ -55,6 +61,7 @@ from comanip.control._batch import (
     regressor_batch,
 )
 from comanip.control.base import BodyEstimate, ControllerDiagnostics
+from comanip.control.reconfig import GraspActivity, active_internal_part, active_load_share
 from comanip.control.recursion import (
     backward_recursion,
     body_gravity,
@@ -69,7 +76,7 @@ from comanip.rigid_body import regressor
 from comanip.robots.description import MobileManipulator
 from comanip.robots.kinematics import chain_motion
 from comanip.signals import Command, Measurement
-from comanip.spatial import GRAVITY
+from comanip.spatial import GRAVITY, wrap_angle
 from comanip.trajectories import Trajectory
 
 __all__ = ["PaperVDC", "VDCSettings", "ZhuSettings", "ZhuVDC"]
@@ -320,6 +327,7 @@ class _StepRecord:
     groups: tuple[_GroupStep, ...]
     dzeta_estimate: tuple[FloatArray, ...] | None
     grasp_wrenches: FloatArray | None
+    grasp_active: NDArray[np.bool_] | None = None  # None: every grasp active
     diagnostics: ControllerDiagnostics | None = field(default=None)
     diagnostics_have_flows: bool = False
 
@@ -331,8 +339,14 @@ class _StepRecord:
         raise IndexError(i)
 
 
-class _VDCBase:
-    """The common VDC step; subclasses choose the feedback (see the module docstring)."""
+class _VDCBase(GraspActivity):
+    """The common VDC step; subclasses choose the feedback (see the module docstring).
+
+    Reconfiguration at run time (:class:`~comanip.control.reconfig.GraspActivity`):
+    ``set_grasp_active``, ``set_robot_commanded`` and ``on_event`` change only the load
+    distribution, the position feedback of an inactive robot's own grasp, and which robots are
+    commanded; the per-robot VDC parts are never rebuilt.
+    """
 
     def __init__(
         self,
@@ -474,6 +488,7 @@ class _VDCBase:
             damp = None if joint_damping is None else np.array([joint_damping[i] for i in members])
             self._groups.append(_Group(idx, batch, rows, damp))
         self._p_grasp = np.array([g.position for g in payload.grasps])
+        self._grasp_yaw = np.array([g.yaw for g in payload.grasps])
         self._buffers = {
             name: np.zeros((B, width))
             for name, width in (("dV", 6), ("Vr", 6), ("V", 6), ("w", 3), ("g", 3))
@@ -483,6 +498,17 @@ class _VDCBase:
         self._last: _StepRecord | None = None
         self._prev_zeta: tuple[FloatArray, ...] | None = None
         self._prev_t: float | None = None
+        self._frozen_rows = np.zeros(B, dtype=bool)
+        self._init_activity(N)
+
+    def _activity_changed(self) -> None:
+        """Estimate rows frozen by the masks: the bodies of every robot not commanded, and the
+        object when no grasp is active (its required wrench then reaches nothing)."""
+        frozen = np.zeros(self._offsets[-1], dtype=bool)
+        frozen[0] = not bool(self._active.any())
+        for i in np.flatnonzero(~self._commanded):
+            frozen[self._offsets[i] : self._offsets[i + 1]] = True
+        self._frozen_rows = frozen
 
     # ------------------------------------------------------------------ protocol
     @property
@@ -523,8 +549,10 @@ class _VDCBase:
             )
 
     def reset(self, measurement: Measurement) -> None:
-        """Back to θ̂(0); forget the previous step (checks the measurement's shapes)."""
+        """Back to θ̂(0), every grasp active and every robot commanded; forget the previous
+        step (checks the measurement's shapes)."""
         self._check_measurement(measurement)
+        self._reset_activity()
         self._theta_hat = self._theta0.copy()
         self._last = None
         self._prev_zeta = None
@@ -567,13 +595,20 @@ class _VDCBase:
 
         s = np.empty((N, k))
         staged = []
+        nominal = self._nominal
         for grp in self._groups:
             batch, sel = grp.batch, grp.sel
             q_g = np.array([m.q[i] for i in grp.idx], dtype=float)
             z_g = np.array([m.zeta[i] for i in grp.idx], dtype=float)
-            batch.kinematics(q_g, z_g, positions=False)
+            # Robots driven alongside with an open grasp need their grasp pose (feedback below).
+            free = None if nominal else ~self._active[grp.idx] & self._commanded[grp.idx]
+            has_free = free is not None and bool(free.any())
+            batch.kinematics(q_g, z_g, positions=has_free)
             J_i = batch.task_jacobian()
-            Jinv = self._invert(J_i, t)
+            Jinv = self._invert(J_i, t, None if nominal else self._commanded[grp.idx])
+            if has_free:
+                assert free is not None
+                self._grasp_feedback(batch, J_i, z_g, free, grp.idx, X_o, V_o, r, W, V_g_r, dV_g_r)
             s[sel] = V_g_r[sel] - np.einsum("gij,gj->gi", J_i, z_g)
             zeta_r = np.einsum("gij,gj->gi", Jinv, V_g_r[sel])
             V_r = np.einsum("gkij,gj->gki", batch.J, zeta_r)
@@ -601,9 +636,15 @@ class _VDCBase:
         F_o_r[:2] = Rt2.T @ F_O[:2]
         F_o_r[2] = F_O[2]
         F_o_r[3] = F_O[5]
-        f_d = load_share_4dof(W, self._alpha, F_o_r)
+        if nominal:
+            f_d = load_share_4dof(W, self._alpha, F_o_r)
+        else:  # W⁺ over the active grasps only, f_d,i = 0 for the others (reconfig module)
+            f_d = active_load_share(W, self._alpha, self._active, F_o_r)
         if self.f_int is not None:
-            f_d += internal_part(self.payload, X_o, self.f_int.ravel()).reshape(N, k)
+            if nominal:
+                f_d += internal_part(self.payload, X_o, self.f_int.ravel()).reshape(N, k)
+            else:
+                f_d += active_internal_part(W, self._active, self.f_int)
 
         # 5. backward recursion from the tip loads
         taus: list[FloatArray] = [np.empty(0)] * N
@@ -616,6 +657,8 @@ class _VDCBase:
             if grp.damp is not None:
                 u += grp.damp * (zeta_r - z_g)
             tau = batch.actuator_torques(u)
+            if not nominal:  # a robot not commanded (released: its safe stop owns it) gets 0
+                tau[~self._commanded[grp.idx]] = 0.0
             for j, i in enumerate(grp.idx.tolist()):
                 taus[i] = tau[j]
             groups.append(_GroupStep(grp.idx, q_g, z_g, zeta_r, dzeta_r, J_i, tip, F_cut, u))
@@ -623,6 +666,10 @@ class _VDCBase:
         # 6. adaptation after the command: θ̂_{k+1} from θ̂_k (the command used θ̂_k)
         if self.adapt:
             s_theta = np.einsum("bij,bi->bj", Y, e_all)
+            if not nominal:
+                # Assignment, not a product: a robot not commanded may carry NaN (its Jacobian
+                # is not checked), and its data do not describe the law that moved it.
+                s_theta[self._frozen_rows] = 0.0
             self._theta_hat = projected_step(
                 theta_used.ravel(), s_theta.ravel(), self._rho, self._bounds, self._period
             ).reshape(theta_used.shape)
@@ -645,19 +692,60 @@ class _VDCBase:
             groups=tuple(groups),
             dzeta_estimate=dzeta_est,
             grasp_wrenches=wrenches,
+            grasp_active=None if nominal else self._active.copy(),
         )
         return Command(tuple(taus))
 
-    def _invert(self, J_i: FloatArray, t: float) -> FloatArray:
+    def _grasp_feedback(
+        self,
+        batch: ChainBatch,
+        J_i: FloatArray,
+        z_g: FloatArray,
+        free: NDArray[np.bool_],
+        idx: NDArray[np.intp],
+        X_o: FloatArray,
+        V_o: FloatArray,
+        r: FloatArray,
+        W: FloatArray,
+        V_g_r: FloatArray,
+        dV_g_r: FloatArray,
+    ) -> None:
+        """Position feedback on the own grasp of the robots of a group driven with an open grasp
+        (``free`` rows): ``V_g_r += λ (X_g,target - X_g)`` and its derivative
+        ``dV_g_r += λ (W_iᵀ V_o - J_i ζ_i)``, written into V_g_r and dV_g_r in place.
+
+        ``X_g,target`` is the object's grasp point at the MEASURED object pose (where the grip
+        must be to attach), ``X_g`` the grasp frame's position and yaw (the yaw of the
+        z-rotation closest to R_WE, as the plant measures it; no jump when the arm passes the
+        vertical).
+        """
+        rows = np.flatnonzero(free)
+        ids = idx[rows]
+        R_E = batch.R_W[rows, -1]
+        yaw = np.arctan2(R_E[:, 1, 0] - R_E[:, 0, 1], R_E[:, 0, 0] + R_E[:, 1, 1])
+        e = np.empty((rows.size, 4))
+        e[:, :3] = X_o[:3] + r[ids] - batch.p_W[rows, -1]
+        e[:, 3] = wrap_angle(X_o[3] + self._grasp_yaw[ids] - yaw)
+        v_target = np.einsum("nji,j->ni", W[ids], V_o)  # the object's grasp point moves so
+        v_grasp = np.einsum("nij,nj->ni", J_i[rows], z_g[rows])
+        V_g_r[ids] += self.lam * e
+        dV_g_r[ids] += self.lam * (v_target - v_grasp)
+
+    def _invert(
+        self, J_i: FloatArray, t: float, check: NDArray[np.bool_] | None = None
+    ) -> FloatArray:
         """J_i⁻¹ (J_i⁺ for a redundant robot) of a stack, with the conditioning check of
-        :func:`comanip.control.recursion.required_reduced_motion`."""
-        G, k, nd = J_i.shape
+        :func:`comanip.control.recursion.required_reduced_motion` on the rows of ``check``
+        (default all; a robot the controller does not command is not checked)."""
+        _, k, nd = J_i.shape
         if nd == k:
             try:
                 Jinv = np.linalg.inv(J_i)
             except np.linalg.LinAlgError:
-                cond = np.full(G, np.inf)
-                Jinv = np.full_like(J_i, np.nan)
+                # An exactly singular member: the pseudo-inverse keeps the others usable, and
+                # the check below refuses the singular one unless it is not commanded.
+                Jinv = np.linalg.pinv(J_i)
+                cond = np.linalg.cond(J_i)
             else:
                 cond = np.abs(J_i).sum(axis=1).max(axis=1) * np.abs(Jinv).sum(axis=1).max(axis=1)
         else:
@@ -665,8 +753,11 @@ class _VDCBase:
             with np.errstate(divide="ignore"):
                 cond = sv[:, 0] / sv[:, -1]
                 Jinv = np.einsum("gji,gj,gkj->gik", Vt, 1.0 / sv, U)
-        if not np.all(cond <= self.max_condition):  # NaN (a failed inverse) fails too
-            worst = int(np.argmax(np.where(np.isnan(cond), np.inf, cond)))
+        bad = ~(cond <= self.max_condition)  # NaN (a failed inverse) fails too
+        if check is not None:
+            bad &= check
+        if bad.any():
+            worst = int(np.argmax(np.where(bad, np.where(np.isnan(cond), np.inf, cond), -1.0)))
             raise SingularityError(
                 f"task Jacobian is ill-conditioned: condition number {cond[worst]:.3g} > "
                 f"max_condition {self.max_condition:.3g} at t = {t:.6g} (for the reference "
@@ -767,7 +858,7 @@ class _VDCBase:
             u0 = generalized_forces(robot, F0)
             f_act = np.linalg.lstsq(grp.J_i[j].T, grp.u[j] - u0, rcond=None)[0]
         F_cut = backward_recursion(robot, motion.poses, F_star, tip_wrench(R_WE, f_act))
-        return cut_power_flows(
+        flows = cut_power_flows(
             robot,
             motion,
             zeta,
@@ -776,6 +867,9 @@ class _VDCBase:
             rec.object_side_error[i],
             grp.tip[j] - f_act,
         )
+        if rec.grasp_active is not None and not rec.grasp_active[i]:
+            flows[-1] = 0.0  # an open grasp is no cut: nothing flows through it
+        return flows
 
 
 class PaperVDC(_VDCBase):

@@ -2,7 +2,8 @@
 
 :func:`build` makes the robots, the payload, the desired trajectory, the plant, the consistent
 initial state (robots assembled by inverse kinematics on the object's initial pose, so that an
-unreachable start is refused here, before any run) and the controller's options, including the
+unreachable start is refused here, before any run; a robot with ``attached = false`` is assembled
+there too, with its grasp open) and the controller's options, including the
 initial estimates and bounds of DESIGN §5 computed from the TRUE inertias -- the scenario builder
 reads the truth, the controller never does.
 
@@ -295,7 +296,9 @@ def build(sc: Scenario) -> BuiltScenario:
     qs = tuple(q0)
     zs = _robot_velocities(plant, payload, qs, X0, V0)
     try:
-        state = plant.initial_state(qs, X0, zs, V0)
+        # A robot with robots[i].attached = false stands assembled at its grasp pose, the grasp
+        # open (it is driven alongside and may join with an attach event).
+        state = plant.initial_state(qs, X0, zs, V0, attached=[r.attached for r in sc.robots])
     except ComanipError as exc:  # pragma: no cover - assembly already verified the grasps
         raise ConfigError(f"payload.initial_pose: {exc}") from exc
     from comanip import control

@@ -271,6 +271,12 @@ class RobotSpec:
         Table(DescriptionSpec), "explicit robot (give this or preset)", None
     )
     heading: float = spec(Number(), "initial platform heading, rad (the task does not fix it)")
+    attached: bool = spec(
+        Boolean(),
+        "holds its grasp at t = 0; false: assembled at its grasp pose with the grasp open, "
+        "driven alongside (it can join with an attach event)",
+        True,
+    )
 
     def __validate__(self, path: str) -> Self:
         if (self.preset is None) == (self.description is None):
@@ -683,14 +689,32 @@ class AttachEventSpec:
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class PayloadChangeEventSpec:
     """``kind = "payload_change"``: the object's true inertia changes at ``time`` (e.g. a load is
-    added); the controller is not told."""
+    added); the controller is not told. Give ``mass`` (and optionally ``inertia``) or
+    ``mass_factor``."""
 
     kind: str = spec(String(("payload_change",)), "event kind")
     time: float = spec(Number(ge=0.0), "when, s")
-    mass: float = spec(Number(gt=0.0), "new object mass, kg")
-    inertia: tuple[tuple[float, ...], ...] | None = spec(
-        Inertia(), "new inertia about the mass centre (default: unchanged)", None
+    mass: float | None = spec(Number(gt=0.0), "new object mass, kg (or give mass_factor)", None)
+    mass_factor: float | None = spec(
+        Number(gt=0.0),
+        "the true mass AND inertia tensor multiplied by this factor (the same body, denser), "
+        "relative to the truth just before the event (or give mass)",
+        None,
     )
+    inertia: tuple[tuple[float, ...], ...] | None = spec(
+        Inertia(),
+        "new inertia about the mass centre (default: unchanged with mass, scaled with mass_factor)",
+        None,
+    )
+
+    def __validate__(self, path: str) -> Self:
+        if (self.mass is None) == (self.mass_factor is None):
+            raise fail(
+                path,
+                "expected exactly one of 'mass' or 'mass_factor', got "
+                + ("both" if self.mass is not None else "neither"),
+            )
+        return self
 
 
 EventSpec = ReleaseEventSpec | AttachEventSpec | PayloadChangeEventSpec
