@@ -591,6 +591,68 @@ def test_join_short_run(controller: str) -> None:
         assert shares[2] < 1 / 3 < shares[0]
 
 
+def test_join_with_internal_force_feedback_reaches_thirds() -> None:
+    """With the internal-wrench feedback on measured grasp wrenches (not in the paper), the
+    adaptive controller's measured load shares reach thirds after the join, which feed-forward
+    alone does not (test_join_short_run); the feedback stays in the internal subspace, so the
+    net object wrench the tips ask for is the one f_d asks for."""
+    short = ["scenario.duration=1.3", "events[0].time=0.3"]
+    runs = {}
+    for gain in ("0.05", "0.0"):
+        sc = load_scenario(
+            "join_midway_force_feedback", [*short, f"controller.internal_force_gain={gain}"]
+        )
+        assert sc.controller.name == "paper"
+        r = simulate(build(sc), progress=False)
+        assert r.success, r.message
+        fz = r.grasp_wrenches[:, :, 2]
+        runs[gain] = (r, fz / fz.sum(axis=1, keepdims=True))
+    r, shares = runs["0.05"]
+    late = r.t >= 0.5  # 0.2 s after the join
+    assert np.max(np.abs(shares[late] - 1 / 3)) < 1e-3
+    np.testing.assert_allclose(r.metrics()["events"][0]["vertical_share_after"], 1 / 3, atol=1e-4)
+    # Without the feedback (the paper's scheme) the internal wrench keeps the shares unequal.
+    _, shares0 = runs["0.0"]
+    assert np.max(np.abs(shares0[late] - 1 / 3)) > 1e-2
+
+
+def test_internal_force_feedback_leaves_the_net_object_wrench_alone() -> None:
+    """Tip loads minus Γ s equal f_d plus an internal wrench of the active grasps: W (tip - Γ s)
+    = W f_d at every step, with measured wrenches that differ from f_d."""
+    robots = tuple(li_ge_wang_2008(f"robot{i}") for i in range(3))
+    payload = Payload(
+        RigidBodyInertia(1.0, np.zeros(3), np.eye(3)), circular_grasps(3, 0.5), task_dim=4
+    )
+    X_o = np.array([1.0, 1.1, 1.0, 0.2])
+    qs = assemble(robots, payload, X_o, [np.pi / 2] * 3)
+    obj, bodies = default_estimates(robots, payload)
+    settings = VDCSettings(
+        Gamma=(np.full(4, 200.0),) * 3,
+        object_estimate=obj,
+        body_estimates=bodies,
+        internal_force_gain=0.3,
+    )
+    ctrl = PaperVDC(robots, payload, brahmi2013_trajectory(), settings)
+    rng = np.random.default_rng(4)
+    W = grasp_map(payload, X_o)
+    for k in range(5):
+        f_meas = rng.normal(scale=3.0, size=(3, 4))
+        m = Measurement(
+            t=k * 1e-3,
+            q=qs,
+            zeta=tuple(np.zeros(r.n_dof) for r in robots),
+            X_o=X_o,
+            V_o=np.zeros(4),
+            grasp_wrenches=f_meas,
+        )
+        ctrl.step(m.t, m)
+        d = ctrl.diagnostics(power_flows=False)
+        tips = np.array([ctrl.step_details(i)["tip"] for i in range(3)])
+        extra = tips - 200.0 * d.s - d.f_d
+        assert np.max(np.abs(extra)) > 1e-3  # the feedback acts
+        np.testing.assert_allclose(W @ extra.ravel(), 0.0, atol=1e-10)
+
+
 def test_payload_change_by_factor_short_run() -> None:
     sc = load_scenario("payload_triples", ["scenario.duration=1.0", "events[0].time=0.3"])
     r = simulate(build(sc), progress=False)

@@ -267,3 +267,19 @@ def test_plot_comparison_and_empty_result(tmp_path: Path) -> None:
     assert [p.name for p in paths] == ["compare_errors.png"]
     empty = _synthetic(n=0)
     assert plot_result(empty, tmp_path / "empty") == []
+
+
+def test_saved_files_get_the_ordinary_file_mode(tmp_path: Path) -> None:
+    """Atomic writes go through mkstemp (mode 0600); the saved file must have the mode a plain
+    open() would give (0666 less the umask), so others can read shared results."""
+    from comanip.results import _atomic_write, default_file_mode
+
+    target = tmp_path / "x.json"
+    _atomic_write(target, lambda fh: fh.write(b"{}"))
+    assert target.read_bytes() == b"{}"
+    assert (target.stat().st_mode & 0o777) == default_file_mode()
+    old = os.umask(0o022)
+    try:
+        assert default_file_mode() == 0o644
+    finally:
+        os.umask(old)

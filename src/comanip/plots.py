@@ -32,7 +32,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from comanip.results import AXES, SimResult
+from comanip.results import AXES, SimResult, default_file_mode
 
 __all__ = [
     "EVENT_FIGURES",
@@ -473,6 +473,7 @@ def save_figure(fig: Figure, base: Path, formats: Iterable[str] = ("png", "pdf")
         os.close(fd)
         try:
             fig.savefig(tmp, format=fmt, dpi=_DPI)
+            os.chmod(tmp, default_file_mode())  # mkstemp creates 0600
             os.replace(tmp, path)
         except BaseException:
             with contextlib.suppress(FileNotFoundError):

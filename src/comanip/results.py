@@ -622,6 +622,13 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
+def default_file_mode() -> int:
+    """0o666 less the process umask: the mode ``open(path, "w")`` would create a file with."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
     """Write ``path`` through a temporary file in the same directory and ``os.replace`` it, so a
     reader never sees a half-written file."""
@@ -631,6 +638,8 @@ def _atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        # mkstemp creates 0600; a result file gets the mode an ordinary open() would give.
+        os.chmod(tmp, default_file_mode())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

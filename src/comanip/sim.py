@@ -433,6 +433,7 @@ def simulate(
                 )
             for i in open_at_start:
                 set_active(i, False)
+        measured_wrenches: FloatArray | None = None  # none before the first plant step
         for k in range(n_steps + 1):
             state = ctx.state
             t = state.t
@@ -473,6 +474,10 @@ def simulate(
                 if on_event is not None:
                     on_event(kind, robot, t)
             meas = ctx.plant.measure(state)
+            if measured_wrenches is not None:
+                # A grasp force sensor one plant step late: the wrenches at the start of the
+                # last plant step, under the previous command.
+                meas = dataclasses.replace(meas, grasp_wrenches=measured_wrenches)
             if rng is not None:
                 meas = _add_noise(meas, noise, rng)
             command = ctrl.step(t, meas)
@@ -519,6 +524,7 @@ def simulate(
                     rec.put(rec_row, "grasp_wrenches", f)
                 if not (np.all(np.isfinite(state.X_o)) and np.all(np.isfinite(state.V_o))):
                     break  # the guard at the top of the next control step reports it
+            measured_wrenches = f
             ctx.state = state
             if k % 100 == 99:
                 bar.update(100)

@@ -27,7 +27,9 @@ Table keys
 (the diagonal of Γ_i: a number, k values for every robot, or N lists of k; default the paper's
 (200, 200, 200, 200)), ``max_condition`` (largest accepted condition number of a task Jacobian,
 1e8), ``gravity`` (9.81), ``feedback_sign`` (+1; -1 is the paper's printed, destabilising
-``- Γ s`` of eq. 23, kept to demonstrate the sign error). ``fixed`` ignores ρ (no
+``- Γ s`` of eq. 23, kept to demonstrate the sign error), ``internal_force_gain`` (0: off; κ_f in
+(0, 1] adds an integral feedback of the measured grasp wrenches' internal part, not in the
+paper: :class:`~comanip.control.vdc.VDCSettings`). ``fixed`` ignores ρ (no
 adaptation); ``oracle`` ignores θ̂(0) and ρ.
 
 ``zhu``: ``period``, ``lam``, ``max_condition``, ``gravity`` as above; ``K_object`` (a number or
@@ -96,6 +98,7 @@ _VDC_TABLE: dict[str, Any] = {
     "max_condition": 1e8,
     "gravity": GRAVITY,
     "feedback_sign": 1.0,
+    "internal_force_gain": 0.0,
 }
 
 CONTROLLER_OPTIONS: dict[str, dict[str, Any]] = {
@@ -284,6 +287,7 @@ def _vdc_settings(
         max_condition=_number(opts, "max_condition", name),
         gravity=_number(opts, "gravity", name),
         feedback_sign=_number(opts, "feedback_sign", name),
+        internal_force_gain=_number(opts, "internal_force_gain", name),
     )
 
 

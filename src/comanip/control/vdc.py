@@ -165,6 +165,13 @@ class VDCSettings:
     feedback_sign : float
         +1 (default): the stable law ``f_d + Γ s``. -1 reproduces the paper's printed eq. 23,
         ``- Γ s``, which destabilises the loop with s = V_r - V (kept to demonstrate it).
+    internal_force_gain : float
+        Gain κ_f in [0, 1] of an optional internal-wrench feedback on MEASURED grasp wrenches (not
+        in the paper, which regulates internal wrenches by feed-forward only; default 0 = off).
+        Per step ``c ← P_int(c + κ_f (f_d - f_meas))`` and the tip loads become ``f_d + c + Γ s``,
+        with P_int the projection on the active grasps' internal wrenches: an integral action that
+        drives the internal part of the measured wrenches to that of f_d without touching the
+        object's net wrench. Needs ``Measurement.grasp_wrenches``; without them it does nothing.
     """
 
     period: float = 1e-3
@@ -178,6 +185,7 @@ class VDCSettings:
     max_condition: float = 1e8
     gravity: float = GRAVITY
     feedback_sign: float = 1.0
+    internal_force_gain: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "period", _positive(self.period, "period"))
@@ -187,6 +195,12 @@ class VDCSettings:
                 f"got {self.feedback_sign}"
             )
         object.__setattr__(self, "feedback_sign", float(self.feedback_sign))
+        gain = float(self.internal_force_gain)
+        if not 0.0 <= gain <= 1.0:
+            raise ConfigError(
+                f"internal_force_gain must be in [0, 1], got {self.internal_force_gain}"
+            )
+        object.__setattr__(self, "internal_force_gain", gain)
         lam = float(self.lam)
         if not (np.isfinite(lam) and lam >= 0.0):
             raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
@@ -365,6 +379,7 @@ class _VDCBase(GraspActivity):
         gravity: float,
         Gamma: tuple[FloatArray, ...] | None,
         feedback_sign: float,
+        internal_force_gain: float,
         K_object: FloatArray | None,
         K_bodies: tuple[FloatArray, ...] | None,
         joint_damping: tuple[FloatArray, ...] | None,
@@ -420,6 +435,9 @@ class _VDCBase(GraspActivity):
         if f_int is not None and f_int.shape != (N, k):
             raise ConfigError(f"f_int must have shape ({N}, {k}), got {f_int.shape}")
         self.f_int = f_int
+        self._internal_force_gain = float(internal_force_gain)
+        # Integral state of the internal-wrench feedback (internal_force_gain), one row per grasp.
+        self._f_internal = np.zeros((N, k))
 
         # Estimates as one flat block: row 0 the object, then every robot's bodies. One regressor
         # product and one projected step per control period serve all of them.
@@ -554,6 +572,7 @@ class _VDCBase(GraspActivity):
         self._check_measurement(measurement)
         self._reset_activity()
         self._theta_hat = self._theta0.copy()
+        self._f_internal = np.zeros_like(self._f_internal)
         self._last = None
         self._prev_zeta = None
         self._prev_t = None
@@ -646,12 +665,24 @@ class _VDCBase(GraspActivity):
             else:
                 f_d += active_internal_part(W, self._active, self.f_int)
 
+        # Optional internal-wrench feedback on measured grasp wrenches (VDCSettings): the
+        # correction stays in the active grasps' internal subspace, so F_o is untouched.
+        tip_load = f_d
+        if self._internal_force_gain > 0.0 and m.grasp_wrenches is not None:
+            active = np.ones(N, dtype=bool) if nominal else self._active
+            f_meas = np.asarray(m.grasp_wrenches, dtype=float)
+            c = self._f_internal + self._internal_force_gain * (f_d - f_meas)
+            self._f_internal = active_internal_part(W, active, c)
+            tip_load = f_d + self._f_internal
+
         # 5. backward recursion from the tip loads
         taus: list[FloatArray] = [np.empty(0)] * N
         groups = []
         for grp, q_g, z_g, zeta_r, dzeta_r, J_i in staged:
             batch, sel = grp.batch, grp.sel
-            tip = f_d[sel] + self._Gamma[sel] * s[sel] if self._Gamma is not None else f_d[sel]
+            tip = tip_load[sel]
+            if self._Gamma is not None:
+                tip = tip + self._Gamma[sel] * s[sel]
             F_cut = batch.backward(grp.take(F_star), batch.tip_wrench(tip))
             u = batch.generalized_forces(F_cut)
             if grp.damp is not None:
@@ -909,6 +940,7 @@ class PaperVDC(_VDCBase):
             gravity=settings.gravity,
             Gamma=settings.Gamma,
             feedback_sign=settings.feedback_sign,
+            internal_force_gain=settings.internal_force_gain,
             K_object=None,
             K_bodies=None,
             joint_damping=None,
@@ -948,6 +980,7 @@ class ZhuVDC(_VDCBase):
             gravity=settings.gravity,
             Gamma=None,
             feedback_sign=1.0,
+            internal_force_gain=0.0,
             K_object=settings.K_object,
             K_bodies=settings.K_bodies,
             joint_damping=settings.joint_damping,
