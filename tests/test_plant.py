@@ -29,7 +29,8 @@ from comanip.robots import (
     assemble,
     li_ge_wang_2008,
 )
-from comanip.signals import Measurement
+from comanip.signals import Command, Measurement
+from comanip.stages import Actuators
 from comanip.trajectories import brahmi2013_trajectory
 
 PI = np.pi
@@ -528,27 +529,30 @@ def test_semi_implicit_euler_is_first_order():
     assert errs[1] < 1e-3
 
 
-def test_saturation_clips_torques_everywhere():
+def test_actuators_saturate_and_the_plant_applies_torques_as_given():
     robots = tuple(
         li_ge_wang_2008(f"r{i}", wheel_torque_limit=2.0, joint_torque_limits=(1.0, None))
         for i in range(2)
     )
     plant = Plant(robots, brahmi2013_payload())
+    actuators = Actuators([r.torque_limits() for r in robots])
     s = consistent_velocities(
         plant, plant.initial_state(Q_REF, X_REF), np.array([0.1, 0.2, 0, 0.1])
     )
     tau = [np.array([5.0, -5.0, -3.0, 40.0]), np.array([1.0, 0.5, 0.2, -40.0])]
-    sat = plant.saturate(tau)
+    sat = actuators.apply(Command(tuple(tau)))
     np.testing.assert_array_equal(sat[0], [2.0, -2.0, -1.0, 40.0])
     np.testing.assert_array_equal(sat[1], tau[1])
+    # Saturation is the actuator stage's only: the plant applies what it is given.
     a = plant.forward_dynamics(s, tau)
     b = plant.forward_dynamics(s, sat)
-    np.testing.assert_array_equal(a.dV_o, b.dV_o)
-    assert plant.actuator_power(s, tau) == plant.actuator_power(s, sat)
+    assert not np.allclose(a.dV_o, b.dV_o)
     expected = sum(z @ (r.input_matrix() @ t) for z, r, t in zip(s.zeta, robots, sat, strict=True))
-    assert plant.actuator_power(s, tau) == pytest.approx(expected, rel=1e-14)
+    assert plant.actuator_power(s, sat) == pytest.approx(expected, rel=1e-14)
     with pytest.raises(DimensionError, match=r"tau\[1\]"):
-        plant.saturate([tau[0], np.zeros(3)])
+        actuators.apply(Command((tau[0], np.zeros(3))))
+    with pytest.raises(DimensionError, match=r"tau\[1\]"):
+        plant.forward_dynamics(s, [tau[0], np.zeros(3)])
 
 
 def test_with_payload_inertia_is_a_new_plant():

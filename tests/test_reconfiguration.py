@@ -39,6 +39,7 @@ from comanip.payload import (
     grasp_map,
     grasp_poses,
     internal_part,
+    internal_wrenches,
     load_distribution,
 )
 from comanip.plant import Plant
@@ -54,8 +55,8 @@ from comanip.scenario import (
     scenario_to_dict,
     with_controller,
 )
+from comanip.scenario.run import run_scenario
 from comanip.signals import Command, Measurement
-from comanip.sim import internal_wrenches, simulate
 from comanip.spatial import GRAVITY, wrap_angle
 from comanip.trajectories import brahmi2013_trajectory
 
@@ -459,7 +460,7 @@ def test_open_grasp_needs_a_controller_that_can_leave_it_out() -> None:
             return self.inner.diagnostics(power_flows)
 
     with pytest.raises(ConfigError, match=r"robots\[2\]\.attached = false.*set_grasp_active"):
-        simulate(built, Plain(built.make_controller()), progress=False)
+        run_scenario(built, Plain(built.make_controller()), progress=False)
 
 
 # --------------------------------------------------------------------------------------------
@@ -481,7 +482,7 @@ def test_n_robots_on_a_layout_track_the_slow_path(n: int) -> None:
             f"payload.layout.radius={radius}",
         ],
     )
-    r = simulate(build(sc), progress=False)
+    r = run_scenario(build(sc), progress=False)
     assert r.success, r.message
     m = r.metrics()
     assert m["error"]["position"]["max_abs"] < 3e-4, m["error"]["position"]
@@ -509,7 +510,7 @@ def test_fixed_estimates_sag_by_the_missing_weight_over_n_loops(n: int) -> None:
         ),
         "fixed",
     )
-    r = simulate(build(sc), progress=False)
+    r = run_scenario(build(sc), progress=False)
     assert r.success, r.message
     expected = (0.5 * GRAVITY + n * 0.25 * GRAVITY) / (n * 200.0 * 180.0)
     np.testing.assert_allclose(r.error[-1, 2], expected, rtol=0.02)
@@ -521,7 +522,7 @@ def test_release_short_run() -> None:
     none after, and the two others take up its third of the weight."""
     sc = load_scenario("three_robots_one_fails", ["scenario.duration=0.6", "events[0].time=0.2"])
     built = build(sc)
-    r = simulate(built, progress=False)
+    r = run_scenario(built, progress=False)
     assert r.success, r.message
     t = r.t
     det = r.meta["detections"]
@@ -562,7 +563,7 @@ def test_join_short_run(controller: str) -> None:
         load_scenario("join_midway", ["scenario.duration=1.3", "events[0].time=0.3"]), controller
     )
     built = build(sc)
-    r = simulate(built, progress=False)
+    r = run_scenario(built, progress=False)
     assert r.success, r.message
     t = r.t
     before = t < 0.3 - 1e-9
@@ -603,7 +604,7 @@ def test_join_with_internal_force_feedback_reaches_thirds() -> None:
             "join_midway_force_feedback", [*short, f"controller.internal_force_gain={gain}"]
         )
         assert sc.controller.name == "paper"
-        r = simulate(build(sc), progress=False)
+        r = run_scenario(build(sc), progress=False)
         assert r.success, r.message
         fz = r.grasp_wrenches[:, :, 2]
         runs[gain] = (r, fz / fz.sum(axis=1, keepdims=True))
@@ -655,7 +656,7 @@ def test_internal_force_feedback_leaves_the_net_object_wrench_alone() -> None:
 
 def test_payload_change_by_factor_short_run() -> None:
     sc = load_scenario("payload_triples", ["scenario.duration=1.0", "events[0].time=0.3"])
-    r = simulate(build(sc), progress=False)
+    r = run_scenario(build(sc), progress=False)
     assert r.success, r.message
     t = r.t
     total = r.grasp_wrenches[:, :, 2].sum(axis=1)
@@ -823,7 +824,7 @@ def test_payload_triples_adaptation_beats_fixed_by_far() -> None:
     results = {}
     for name in ("paper", "fixed"):
         sc, _ = with_controller(load_scenario("payload_triples"), name)
-        results[name] = simulate(build(sc), progress=False)
+        results[name] = run_scenario(build(sc), progress=False)
         assert results[name].success, results[name].message
     paper, fixed = (results[n].metrics()["error"]["position"] for n in ("paper", "fixed"))
     assert 5.0 * paper["rms_last_2s"] < fixed["rms_last_2s"], (paper, fixed)
@@ -836,13 +837,13 @@ def test_payload_triples_adaptation_beats_fixed_by_far() -> None:
 @pytest.mark.slow
 def test_one_of_three_fails_and_six_robots_stay_bounded() -> None:
     """Acceptance 1-2, shortened: the failure at 5 s of a 7 s run, and six robots for 6 s."""
-    r = simulate(
+    r = run_scenario(
         build(load_scenario("three_robots_one_fails", ["scenario.duration=7.0"])), progress=False
     )
     assert r.success, r.message
     ev = r.metrics()["events"][0]
     assert ev["transient_peak"] < 1e-4 and ev["time_to_1mm_s"] == 0.0
     np.testing.assert_allclose(ev["vertical_share_after"], [0.5, 0.0, 0.5], atol=5e-3)
-    r6 = simulate(build(load_scenario("six_robots", ["scenario.duration=6.0"])), progress=False)
+    r6 = run_scenario(build(load_scenario("six_robots", ["scenario.duration=6.0"])), progress=False)
     assert r6.success, r6.message
     assert r6.metrics()["error"]["position"]["max_abs"] < 3e-4

@@ -14,8 +14,10 @@ from comanip.plant import Plant
 from comanip.results import load_result, save_result
 from comanip.rigid_body import RigidBodyInertia
 from comanip.scenario import EVENT_SPECS, build, load_scenario
+from comanip.scenario.run import run_scenario
 from comanip.signals import Command, Measurement
-from comanip.sim import EVENT_HANDLERS, guard_state, simulate
+from comanip.sim import EVENT_HANDLERS, guard_state
+from comanip.status import RunStatus
 
 DATA = Path(__file__).parent / "data"
 GOOD = DATA / "good_minimal.toml"
@@ -55,6 +57,12 @@ class _Wrapped:
     def diagnostics(self, power_flows: bool = True) -> Any:
         return self.inner.diagnostics()
 
+    def set_grasp_active(self, i: int, active: bool) -> None:
+        self.inner.set_grasp_active(i, active)
+
+    def set_robot_commanded(self, i: int, commanded: bool) -> None:
+        self.inner.set_robot_commanded(i, commanded)
+
     def on_event(self, kind: str, robot: int, t: float) -> None:
         self.events.append((kind, robot, t))
         # Forwarded: a released robot's safe stop ends when the controller learns of the attach,
@@ -64,7 +72,7 @@ class _Wrapped:
 
 def test_short_run_records_every_control_step() -> None:
     built = _built("scenario.duration=0.05")
-    r = simulate(built, progress=False)
+    r = run_scenario(built, progress=False)
     assert r.success, r.message
     n = 51  # t = 0, 1 ms, ..., 50 ms
     assert r.n_samples == n
@@ -96,7 +104,7 @@ def test_short_run_records_every_control_step() -> None:
 
 
 def test_record_every_keeps_the_last_step() -> None:
-    r = simulate(_built("scenario.duration=0.05", "scenario.record_every=7"), progress=False)
+    r = run_scenario(_built("scenario.duration=0.05", "scenario.record_every=7"), progress=False)
     np.testing.assert_allclose(r.t, [0, 0.007, 0.014, 0.021, 0.028, 0.035, 0.042, 0.049, 0.05])
 
 
@@ -110,7 +118,7 @@ def test_zero_order_hold_and_substeps(monkeypatch: pytest.MonkeyPatch) -> None:
         return original(self, state, tau, dt, method)
 
     monkeypatch.setattr(Plant, "step_with_wrenches", spy)
-    r = simulate(
+    r = run_scenario(
         _built(
             "scenario.duration=0.01",
             "scenario.plant_step=0.00025",
@@ -129,8 +137,8 @@ def test_zero_order_hold_and_substeps(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_same_scenario_and_seed_are_bit_identical() -> None:
-    a = simulate(_built("scenario.duration=0.2"), progress=False)
-    b = simulate(_built("scenario.duration=0.2"), progress=False)
+    a = run_scenario(_built("scenario.duration=0.2"), progress=False)
+    b = run_scenario(_built("scenario.duration=0.2"), progress=False)
     for name in ("t", "X_o", "V_o", "error", "grasp_wrenches", "theta_hat_object"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     for x, y in zip(
@@ -145,7 +153,7 @@ def test_noise_is_seeded_and_reaches_only_the_controller() -> None:
     for seed in (1, 1, 2):
         built = _built(*noisy, f"noise.seed={seed}")
         ctrl = _Wrapped(built.make_controller())
-        runs.setdefault(seed, []).append((simulate(built, ctrl, progress=False), ctrl))
+        runs.setdefault(seed, []).append((run_scenario(built, ctrl, progress=False), ctrl))
     (a, ca), (b, _) = runs[1]
     ((c, cc),) = runs[2]
     assert np.array_equal(a.X_o, b.X_o) and np.array_equal(a.tau[0], b.tau[0])
@@ -158,13 +166,13 @@ def test_noise_is_seeded_and_reaches_only_the_controller() -> None:
     # Noise off: the measurement is the truth.
     built = _built("scenario.duration=0.005")
     ctrl = _Wrapped(built.make_controller())
-    r = simulate(built, ctrl, progress=False)
+    r = run_scenario(built, ctrl, progress=False)
     np.testing.assert_array_equal(np.array([m.q[1] for m in ctrl.seen]), r.q[1])
 
 
 def test_diverging_run_stops_with_the_failure_sample_recorded(tmp_path: Path) -> None:
     """A Γ far beyond what a 1 ms zero-order hold can take: the torques blow up."""
-    r = simulate(_built("scenario.duration=0.1", "controller.Gamma=1e5"), progress=False)
+    r = run_scenario(_built("scenario.duration=0.1", "controller.Gamma=1e5"), progress=False)
     assert not r.success
     fail = r.meta["failure"]
     assert fail["kind"] == "diverged" and fail["quantity"] == "tau[0]"
@@ -206,20 +214,35 @@ def _with(state: Any, **changes: Any) -> Any:
 
 
 @pytest.mark.parametrize(
-    ("exc", "kind", "start"),
+    ("exc", "status", "kind", "start"),
     [
-        (SingularityError("J singular", time=0.004), "singular", "singular at t = 0.004 s"),
-        (KeyboardInterrupt(), "interrupted", "interrupted at t = 0.004 s (step 4)"),
+        (
+            SingularityError("J singular", time=0.004),
+            RunStatus.CONTROLLER_SINGULAR,
+            "singular",
+            "controller singular at t = 0.004 s (step 4)",
+        ),
+        (
+            KeyboardInterrupt(),
+            RunStatus.INTERRUPTED,
+            "interrupted",
+            "interrupted by SIGINT at t = 0.004 s (step 4)",
+        ),
     ],
 )
-def test_singularity_and_ctrl_c_keep_the_data(exc: BaseException, kind: str, start: str) -> None:
+def test_controller_singularity_and_ctrl_c_keep_the_data(
+    exc: BaseException, status: RunStatus, kind: str, start: str
+) -> None:
     built = _built("scenario.duration=0.05")
     ctrl = _Wrapped(built.make_controller(), fail_at=4, exc=exc)
-    r = simulate(built, ctrl, progress=False)
+    r = run_scenario(built, ctrl, progress=False)
     assert not r.success and r.meta["failure"]["kind"] == kind
+    assert r.meta["outcome"]["status"] == status.value
     assert r.message.startswith(start), r.message
-    np.testing.assert_allclose(r.t, [0.0, 0.001, 0.002, 0.003], atol=1e-15)
+    # The stopping sample is recorded: its state as it was, no command (the step never returned).
+    np.testing.assert_allclose(r.t, [0.0, 0.001, 0.002, 0.003, 0.004], atol=1e-15)
     assert np.all(np.isfinite(r.X_o))
+    assert np.all(np.isfinite(r.tau[0][:4])) and np.all(np.isnan(r.tau[0][4]))
 
 
 def test_every_event_kind_has_a_handler() -> None:
@@ -233,7 +256,7 @@ def test_release_and_attach_events() -> None:
         " {kind = 'attach', time = 0.02, robot = 1}]",
     )
     ctrl = _Wrapped(built.make_controller())
-    r = simulate(built, ctrl, progress=False)
+    r = run_scenario(built, ctrl, progress=False)
     assert r.success, r.message
     released = (r.t >= 0.01 - 1e-12) & (r.t < 0.02 - 1e-12)
     # A released grasp transmits nothing and its residual is not reported.
@@ -251,7 +274,7 @@ def test_payload_change_event_changes_the_true_mass() -> None:
     built = _built(
         "scenario.duration=0.02", "events=[{kind = 'payload_change', time = 0.01, mass = 3.0}]"
     )
-    r = simulate(built, progress=False)
+    r = run_scenario(built, progress=False)
     assert r.success, r.message
     assert r.meta["events"][0]["kind"] == "payload_change"
     heavy = built.plant.with_payload_inertia(
@@ -276,14 +299,13 @@ def test_failed_attach_is_a_failed_run() -> None:
         "events=[{kind = 'release', time = 0.0, robot = 0},"
         " {kind = 'attach', time = 0.15, robot = 0, tolerance = 1e-9}]",
     )
-    r = simulate(built, progress=False)
+    r = run_scenario(built, progress=False)
     assert not r.success and r.meta["failure"]["kind"] == "event"
     assert r.message.startswith("event attach failed at t = 0.15 s"), r.message
 
 
 def test_batched_internal_wrenches_match_payload_internal_part() -> None:
-    from comanip.payload import circular_grasps, internal_part
-    from comanip.sim import internal_wrenches
+    from comanip.payload import circular_grasps, internal_part, internal_wrenches
 
     built = _built()
     payload = built.payload.with_grasps(circular_grasps(3, 0.7, 0.1, 0.3))
@@ -310,7 +332,7 @@ def test_brahmi2013_adaptation_beats_fixed_estimates_and_oracle_is_best() -> Non
     for name in ("paper", "fixed", "oracle"):
         sc, dropped = with_controller(base, name)
         assert dropped == []
-        r = simulate(build(sc), progress=False)
+        r = run_scenario(build(sc), progress=False)
         assert r.success, r.message
         metrics[name] = r.metrics()["error"]["position"]
     assert 10.0 * metrics["paper"]["rms_last_2s"] <= metrics["fixed"]["rms_last_2s"]
@@ -319,9 +341,12 @@ def test_brahmi2013_adaptation_beats_fixed_estimates_and_oracle_is_best() -> Non
 
 
 def test_power_flows_are_recorded_on_request() -> None:
-    r = simulate(
+    r = run_scenario(
         _built("scenario.duration=0.005", "scenario.record_power_flows=true"), progress=False
     )
     flows = r.extras["power_flows_0"]
     assert flows.shape == (6, 4, 2) and np.all(np.isfinite(flows))  # wheels, 2 joints, grasp
-    assert "power_flows_0" not in simulate(_built("scenario.duration=0.005"), progress=False).extras
+    assert (
+        "power_flows_0"
+        not in run_scenario(_built("scenario.duration=0.005"), progress=False).extras
+    )

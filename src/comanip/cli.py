@@ -187,11 +187,11 @@ def _build(sc: Any, label: str) -> Any:
 
 
 def _run_one(ctx: _Context, sc: Any, label: str) -> SimResult:
-    from comanip.sim import simulate
+    from comanip.scenario.run import run_scenario
 
     built = _build(sc, label)
     meta = {"command": ["comanip", *ctx.argv], "source": label}
-    return simulate(built, progress=ctx.progress(), progress_file=ctx.err, meta=meta)
+    return run_scenario(built, progress=ctx.progress(), progress_file=ctx.err, meta=meta)
 
 
 def _report_failure(ctx: _Context, result: SimResult, where: Path | None) -> None:

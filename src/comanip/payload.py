@@ -42,6 +42,7 @@ __all__ = [
     "grasp_velocity_drift",
     "internal_part",
     "internal_wrench_basis",
+    "internal_wrenches",
     "load_distribution",
     "object_rotation",
 ]
@@ -321,3 +322,64 @@ def internal_part(payload: Payload, pose: ArrayLike, f: ArrayLike) -> FloatArray
     W = grasp_map(payload, pose)
     Wp = load_distribution(payload, pose)
     return np.asarray(fv - Wp @ (W @ fv))
+
+
+def internal_wrenches(
+    payload: Payload, X_o: FloatArray, f: FloatArray, attached: FloatArray | None = None
+) -> FloatArray:
+    """The internal part ``f - W⁺ W f`` (equal-sharing W⁺, :func:`internal_part`) of every
+    sample's grasp wrenches at once (the batched form of :func:`internal_part`).
+
+    Parameters
+    ----------
+    X_o : ndarray, shape (n, p)
+        Object poses.
+    f : ndarray, shape (n, N, k)
+        Grasp wrenches.
+    attached : ndarray, shape (n, N), optional
+        Which grasps were attached at each sample (nonzero: attached; default all). The internal
+        part of a sample is taken over its attached grasps (W and W⁺ of those only): an open
+        grasp transmits nothing, and the equal share the full W⁺ would give it is not an
+        internal wrench. Open grasps get zero rows.
+
+    Returns
+    -------
+    ndarray, shape (n, N, k)
+        NaN where the pose or the wrenches are not finite.
+    """
+    n, N, k = f.shape
+    out = np.full_like(f, np.nan)
+    ok = np.all(np.isfinite(X_o), axis=1) & np.all(np.isfinite(f.reshape(n, -1)), axis=1)
+    if not ok.any():
+        return out
+    if payload.task_dim != 4:  # pragma: no cover - the plant implements only the 4-DoF task
+        for j in np.flatnonzero(ok):
+            out[j] = internal_part(payload, X_o[j], f[j].ravel()).reshape(N, k)
+        return out
+    # W_i = [[I3, 0], [(-r_y, r_x, 0), 1]] with r_i = Rz(β) p_i (comanip.payload.grasp_map),
+    # stacked for every sample; W⁺ = Wᵀ (W Wᵀ)⁻¹ is the Moore-Penrose (equal-sharing) inverse.
+    X = X_o[ok]
+    P = np.array([g.position for g in payload.grasps])
+    c, s = np.cos(X[:, 3]), np.sin(X[:, 3])
+    rx = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1]
+    ry = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1]
+    m = X.shape[0]
+    W = np.zeros((m, 4, N, 4))
+    W[:, 0, :, 0] = W[:, 1, :, 1] = W[:, 2, :, 2] = W[:, 3, :, 3] = 1.0
+    W[:, 3, :, 0] = -ry
+    W[:, 3, :, 1] = rx
+    fv = f[ok]
+    if attached is not None:
+        # Open grasps: zero blocks of W (and of f), so W Wᵀ sums over the attached ones only.
+        mask = (np.asarray(attached, dtype=float)[ok] != 0.0).astype(float)
+        W = W * mask[:, None, :, None]
+        fv = fv * mask[:, :, None]
+    W = W.reshape(m, 4, 4 * N)
+    fv = fv.reshape(m, 4 * N)
+    F_o = np.einsum("mij,mj->mi", W, fv)
+    G = W @ np.swapaxes(W, 1, 2)
+    none = ~np.any(G != 0.0, axis=(1, 2))  # no grasp attached: nothing is internal
+    G[none] = np.eye(4)
+    lam = np.linalg.solve(G, F_o[..., None])[..., 0]
+    out[ok] = (fv - np.einsum("mji,mj->mi", W, lam)).reshape(m, N, 4)
+    return out

@@ -286,8 +286,6 @@ class _RobotModel:
         self.ix = np.ix_(self.idx, self.idx)
         self.task_cols = np.ix_(_TASK_ROWS, self.idx)
         self.Bt = robot.input_matrix()
-        self.limits = robot.torque_limits()
-        self.saturating = bool(np.any(np.isfinite(self.limits)))
         self._q = np.zeros(model.nq)
         self._v = np.zeros(model.nv)
         # Views into the plant's stacked buffers, set by bind().
@@ -687,8 +685,9 @@ class Plant:
         tau[0], tau[1] = rm.robot.platform.wheel_torques(float(uu[0]), float(uu[1]))
         return tau
 
-    def saturate(self, tau: Sequence[ArrayLike]) -> tuple[FloatArray, ...]:
-        """Actuator torques clipped to each robot's torque limits (none by default)."""
+    def _checked_torques(self, tau: Sequence[ArrayLike]) -> tuple[FloatArray, ...]:
+        """The torques as arrays, checked for count, shape and finiteness (they arrive already
+        saturated by the actuator stage, :class:`comanip.stages.Actuators`)."""
         if len(tau) != self.n_robots:
             raise DimensionError(
                 f"tau must hold one torque vector per robot ({self.n_robots}), got {len(tau)}"
@@ -700,7 +699,7 @@ class Plant:
                 raise DimensionError(f"tau[{i}] must have shape ({rm.n},), got {t.shape}")
             if not np.all(np.isfinite(t)):
                 raise ConfigError(f"tau[{i}] must be finite, got {t.tolist()}")
-            out.append(np.clip(t, -rm.limits, rm.limits) if rm.saturating else t.copy())
+            out.append(t)
         return tuple(out)
 
     # ------------------------------------------------------------------ state packing
@@ -761,9 +760,9 @@ class Plant:
         return y
 
     def _inputs(self, tau: Sequence[ArrayLike]) -> FloatArray:
-        """Generalized forces u_i = Bᵀ sat(τ_i), stacked (N, n_max), zero-padded."""
+        """Generalized forces u_i = Bᵀ τ_i, stacked (N, n_max), zero-padded."""
         U = np.zeros((self.n_robots, self._nmax))
-        for i, (rm, t) in enumerate(zip(self._models, self.saturate(tau), strict=True)):
+        for i, (rm, t) in enumerate(zip(self._models, self._checked_torques(tau), strict=True)):
             U[i, : rm.n] = rm.Bt @ t
         return U
 
@@ -927,9 +926,8 @@ class Plant:
         return np.asarray(x * sc)
 
     def forward_dynamics(self, state: PlantState, tau: Sequence[ArrayLike]) -> PlantAccelerations:
-        """Solve the KKT system (module docstring) at ``state`` with actuator torques ``tau``.
-
-        Torques are saturated first (:meth:`saturate`).
+        """Solve the KKT system (module docstring) at ``state`` with actuator torques ``tau``
+        (applied as given: saturation is the actuator stage's, :class:`comanip.stages.Actuators`).
 
         Raises
         ------
@@ -944,6 +942,16 @@ class Plant:
         )
         p = self._o_payload
         return PlantAccelerations(dz, dy[p + _K :].copy(), F)
+
+    def grasp_wrenches(self, state: PlantState, tau: Sequence[ArrayLike]) -> FloatArray:
+        """The grasp wrenches (N, 4) at ``state`` under ``tau``: what each robot applies to the
+        object (:meth:`forward_dynamics`)."""
+        return self.forward_dynamics(state, tau).grasp_wrenches
+
+    @property
+    def payload_inertia(self) -> RigidBodyInertia:
+        """The object's true inertia."""
+        return self.payload.inertia
 
     def step(
         self,
@@ -1027,7 +1035,7 @@ class Plant:
         return Energy(kin, pot)
 
     def actuator_power(self, state: PlantState, tau: Sequence[ArrayLike]) -> float:
-        """Power ``Σ_i ζ_iᵀ Bᵀ τ_i`` of the (saturated) actuators, W."""
+        """Power ``Σ_i ζ_iᵀ Bᵀ τ_i`` of the actuators at torques ``tau``, W."""
         U = self._inputs(tau)
         return float(sum(float(np.dot(z, U[i, : len(z)])) for i, z in enumerate(state.zeta)))
 

@@ -1,93 +1,209 @@
-"""The simulation loop: a controller at its period, the plant integrated in between.
+"""The run loop: a pipe of stages, a controller at its period, the plant integrated in between.
 
-One run of a built scenario (:func:`simulate`)::
+:func:`simulate` knows its stages only through their contracts (:mod:`comanip.interfaces`): any
+plant that satisfies :class:`~comanip.interfaces.Plant` and any controller that satisfies
+:class:`~comanip.interfaces.Controller` run in it. One control step ``k`` (``t_k = k T``)::
 
-    controller.reset(measure(x(0)))
-    for k = 0 .. n:                                   t_k = k T (T: control period)
-        guard(x(t_k))                                 finite, |x| < max_abs, |grasp residual| small
-        apply the events due at t_k                   release / attach / payload_change
-        y_k = measure(x(t_k)) (+ noise)
-        τ_k = saturate(controller.step(t_k, y_k))     zero-order hold over [t_k, t_k + T)
-        record sample k                               state, desired motion, τ_k, grasp wrenches
-                                                      under τ_k, θ̂, grasp residual, ...
-        x(t_{k+1}) = n_sub plant steps of T / n_sub with τ_k held
+    guard(x(t_k))                      finite, |x| <= max_abs, grasp residual small
+    stop requested?                    SIGINT / SIGTERM (a StopRequest): record x(t_k), stop
+    events due at t_k                  release / attach / payload_change (plant side)
+    notifications due at t_k           the controller (and the supervisor) told of a release or
+                                       attach detection_delay after it
+    y_k = sensors(plant.measure(x))    one-step-late grasp wrenches, noise
+    c_k = controller.step(t_k, y_k)
+    c_k = supervisor(c_k)              safe stop of released robots (controller side)
+    guard(c_k)                         finite, |τ| <= max_abs
+    τ_k = actuators(c_k)               saturation, the only place
+    record sample k                    state, desired motion, τ_k, c_k, diagnostics, wrenches
+    x(t_{k+1}) = n_sub plant steps of T / n_sub with τ_k held (zero-order hold)
 
-The record arrays are allocated for the whole run before it starts, so a run that stops early
-(divergence, singularity, Ctrl-C) keeps the prefix it recorded. A guard that fires stops the run
-with :class:`~comanip.errors.SimulationDivergedError` (time, step, quantity); :func:`simulate`
-catches it -- and the plant's :class:`~comanip.errors.SingularityError` and KeyboardInterrupt --
-and returns a :class:`~comanip.results.SimResult` with ``success = False``, a message naming the
-time, step and quantity, and the data up to the failure: the failing sample itself is recorded
-(its state as it was, the command columns NaN) so the last recorded time is the failure time.
+Recording grows with the run (:class:`~comanip.recorder.Recorder`), so a run that stops early
+keeps the prefix it recorded; the stopping sample itself is recorded (its state as it was, the
+command columns NaN where no command was made) so that the last recorded time is the stopping
+time. How the run ended is a :class:`~comanip.status.RunStatus` in a
+:class:`~comanip.status.RunOutcome` (``meta["outcome"]``, ``meta["failure"]``).
 
-Events are dispatched by kind through :data:`EVENT_HANDLERS`. An event applies at the first
-control instant ``t_k >= time``. A controller that has a method ``on_event(kind, robot, t)`` is
-told ``detection_delay`` after a release or attach (``meta["detections"]`` lists when).
+Events (:class:`Release`, :class:`Attach`, :class:`PayloadChange`) apply at the first control
+instant ``t_k >= time``; a :class:`~comanip.interfaces.ReconfigurableController` is told of a
+release or attach ``detection_delay`` later (``meta["detections"]``). Runs with events or open
+grasps also record the attachment mask per sample (``extras["attached"]``).
 
-Reconfiguration (docs/reconfiguration.md):
-
-* ``release`` -- the plant drops the grasp (:meth:`~comanip.plant.Plant.release`) and, from that
-  control step on, the robot's command is replaced by its safe stop
-  (:class:`comanip.control.SafeStop`: platform braking, arm held with damping and gravity
-  compensation from the CONTROLLER's estimates of that robot at that step, not the plant's
-  truth). The controller still assigns the robot its share until it is told.
-* ``attach`` -- a plastic impact within ``tolerance`` (:meth:`~comanip.plant.Plant.attach`); the
-  guard tolerates the closing gap until the Baumgarte terms have pulled it in. A safe stop of that
-  robot ends when the controller is told (it drives the robot again from then on).
-* ``payload_change`` -- the plant's object inertia is replaced (``mass`` / ``inertia``, or
-  ``mass_factor`` times the truth just before); the controller is not told.
-* A robot with ``attached = false`` at the start: after ``controller.reset`` the runner calls
-  ``controller.set_grasp_active(i, False)`` (a controller without it cannot run the scenario).
-
-Runs with events or open grasps also record the plant's attachment mask per sample
-(``extras["attached"]``, 1.0 / 0.0); the internal wrenches are then the internal part over the
-attached grasps of each sample.
+Building a run from a scenario file is :func:`comanip.scenario.run_scenario`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
+import signal
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, Protocol, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
-from tqdm import tqdm
 
-from comanip.control.safe_stop import SafeStop
 from comanip.errors import ComanipError, ConfigError, SimulationDivergedError, SingularityError
-from comanip.payload import Payload, internal_part
-from comanip.plant import Plant, PlantState
+from comanip.interfaces import Controller, Plant, PlantStateLike, ReconfigurableController
+from comanip.recorder import Recorder
 from comanip.results import SimResult, tracking_error, versions
 from comanip.rigid_body import RigidBodyInertia
-from comanip.scenario.build import BuiltScenario
-from comanip.scenario.model import scenario_to_dict
 from comanip.signals import Command, Measurement
-from comanip.spatial import GRAVITY
+from comanip.stages import Actuators, Sensors
+from comanip.status import RunOutcome, RunStatus
 
-__all__ = ["EVENT_HANDLERS", "RunContext", "guard_state", "internal_wrenches", "simulate"]
+if TYPE_CHECKING:
+    from comanip.payload import Payload
+    from comanip.trajectories import Trajectory
+
+__all__ = [
+    "EVENT_HANDLERS",
+    "Attach",
+    "Event",
+    "PayloadChange",
+    "Release",
+    "RunContext",
+    "RunSettings",
+    "StopRequest",
+    "Supervisor",
+    "guard_state",
+    "simulate",
+]
 
 FloatArray = NDArray[np.float64]
+
+MAX_CONTROL_STEPS = 100_000_000
+"""Largest number of control steps :class:`RunSettings` accepts."""
+
+
+# --------------------------------------------------------------------------- settings
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RunSettings:
+    """Timing, integration, recording and guards of a run.
+
+    Attributes
+    ----------
+    n_steps : int
+        Control steps; the run covers ``[0, n_steps · control_period]``.
+    control_period : float
+        Controller period T, s (zero-order hold).
+    substeps : int
+        Plant steps per control step (plant step ``T / substeps``).
+    integrator : str
+        Passed to the plant's ``step_with_wrenches`` (``"rk4"``, ``"semi_implicit_euler"``).
+    record_every : int
+        Record every n-th control step (the last one always).
+    record_power_flows : bool
+        Record the controller's virtual power flows.
+    max_abs : float
+        Largest allowed |value| of any state entry or commanded torque.
+    max_grasp_residual : float
+        Largest allowed grasp constraint residual (m, rad).
+    label : str
+        Shown on the progress bar.
+    """
+
+    n_steps: int
+    control_period: float
+    substeps: int = 1
+    integrator: str = "rk4"
+    record_every: int = 1
+    record_power_flows: bool = False
+    max_abs: float = 1e6
+    max_grasp_residual: float = 1e-3
+    label: str = "run"
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("n_steps", 0 <= self.n_steps <= MAX_CONTROL_STEPS, f"0..{MAX_CONTROL_STEPS}"),
+            ("control_period", 0.0 < self.control_period < np.inf, "a finite number > 0"),
+            ("substeps", self.substeps >= 1, "an integer >= 1"),
+            ("record_every", self.record_every >= 1, "an integer >= 1"),
+            ("max_abs", 0.0 < self.max_abs <= np.inf, "a number > 0"),
+            ("max_grasp_residual", self.max_grasp_residual > 0.0, "a number > 0"),
+        )
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ConfigError(
+                    f"RunSettings.{name}: expected {allowed}, got {getattr(self, name)!r}"
+                )
+
+
+# --------------------------------------------------------------------------- events
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Release:
+    """Robot ``robot`` lets go of its grasp at ``time``; the controller is told
+    ``detection_delay`` later."""
+
+    kind: str = dataclasses.field(default="release", init=False)
+    time: float
+    robot: int
+    detection_delay: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Attach:
+    """Robot ``robot`` grasps again at ``time`` (plastic impact, within ``tolerance``)."""
+
+    kind: str = dataclasses.field(default="attach", init=False)
+    time: float
+    robot: int
+    tolerance: float = 5e-3
+    detection_delay: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PayloadChange:
+    """The object's true inertia changes at ``time``: a new ``mass`` (and ``inertia``), or
+    ``mass_factor`` times the truth just before (mass and inertia tensor together, unless
+    ``inertia`` is given)."""
+
+    kind: str = dataclasses.field(default="payload_change", init=False)
+    time: float
+    mass: float | None = None
+    mass_factor: float | None = None
+    inertia: tuple[tuple[float, ...], ...] | None = None
+
+
+Event = Release | Attach | PayloadChange
+
+
+class Supervisor(Protocol):
+    """The robots' own reaction to their events, between the controller and the actuators."""
+
+    def reset(self) -> None:
+        """Forget every stop."""
+        ...
+
+    def on_release(self, robot: int, t: float) -> None:
+        """The plant released ``robot``'s grasp at ``t`` (the robot knows at once)."""
+        ...
+
+    def on_detected(self, kind: str, robot: int, t: float) -> None:
+        """The controller was told of ``kind`` for ``robot`` at ``t``."""
+        ...
+
+    def command(
+        self, controller: Controller, measurement: Measurement, command: Command
+    ) -> Command:
+        """The command that goes on to the actuators."""
+        ...
 
 
 @dataclasses.dataclass
 class RunContext:
     """The mutable state of a run that event handlers may change."""
 
-    plant: Plant
-    state: PlantState
-    controller: Any
+    plant: Plant[Any]
+    state: Any
+    supervisor: Supervisor | None = None
     log: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     notifications: list[tuple[float, str, int]] = dataclasses.field(default_factory=list)
     # Per grasp, extra residual the guard tolerates after an attach (the grip closes on a grasp
     # up to the attach tolerance away; the plant's Baumgarte terms then pull it in).
     residual_allowance: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(0))
-    # Released robots whose command the runner replaces by their safe stop (None: to be built
-    # at this control step, after the controller's step, from its estimates of that step).
-    stopped: dict[int, SafeStop | None] = dataclasses.field(default_factory=dict)
     # When the controller was told of each release/attach: (t, kind, robot).
     detections: list[tuple[float, str, int]] = dataclasses.field(default_factory=list)
     # What a handler reports about the event it applied (merged into its log entry).
@@ -96,7 +212,8 @@ class RunContext:
 
 def _release(event: Any, ctx: RunContext) -> None:
     ctx.state = ctx.plant.release(ctx.state, event.robot)
-    ctx.stopped[event.robot] = None
+    if ctx.supervisor is not None:
+        ctx.supervisor.on_release(event.robot, event.time)
     ctx.notifications.append((event.time + event.detection_delay, "release", event.robot))
 
 
@@ -109,8 +226,8 @@ def _attach(event: Any, ctx: RunContext) -> None:
 
 
 def _payload_change(event: Any, ctx: RunContext) -> None:
-    old = ctx.plant.payload.inertia
-    factor = getattr(event, "mass_factor", None)
+    old = ctx.plant.payload_inertia
+    factor = event.mass_factor
     if factor is not None:  # the same body, denser: mass and inertia tensor scale together
         mass = factor * old.mass
         inertia = factor * old.inertia if event.inertia is None else np.array(event.inertia)
@@ -125,16 +242,31 @@ EVENT_HANDLERS: dict[str, Callable[[Any, RunContext], None]] = {
     "attach": _attach,
     "payload_change": _payload_change,
 }
-"""Event kind → handler ``(event spec, run context) -> None`` (changes ``ctx.state``/``plant``)."""
+"""Event kind → handler ``(event, run context) -> None`` (changes ``ctx.state``/``ctx.plant``)."""
 
 
-class _EventFailedError(ComanipError):
-    """An event that could not be applied (e.g. an attach too far from its grasp)."""
+class StopRequest:
+    """A polite stop: a signal handler calls :meth:`request`; the loop stops at the start of
+    the next control step, records that state and returns (``RunStatus.INTERRUPTED``)."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def request(self, signum: int = signal.SIGINT) -> None:
+        """Ask the run to stop (the first request's signal is kept)."""
+        if self.signal is None:
+            self.signal = int(signum)
+
+    @property
+    def requested(self) -> bool:
+        """True once a stop was requested."""
+        return self.signal is not None
 
 
+# --------------------------------------------------------------------------- guards
 def guard_state(
-    state: PlantState,
-    plant: Plant,
+    state: PlantStateLike,
+    plant: Plant[Any],
     step: int,
     max_abs: float,
     max_grasp_residual: float | FloatArray,
@@ -213,197 +345,133 @@ def _guard_torques(tau: Sequence[FloatArray], t: float, step: int, max_abs: floa
             )
 
 
-class _Recorder:
-    """Named arrays of ``n_rows`` samples, allocated (NaN-filled) at the first value of each
-    name, so that a stopped run leaves NaN, never stale numbers, in unfilled columns."""
+# --------------------------------------------------------------------------- the loop
+class _RunStoppedError(Exception):
+    """Internal: ends the loop with an outcome (the stopping sample is already recorded)."""
 
-    def __init__(self, n_rows: int) -> None:
-        self.n_rows = n_rows
-        self.arrays: dict[str, FloatArray] = {}
-        self.rows = 0
-
-    def put(self, row: int, name: str, value: Any) -> None:
-        arr = self.arrays.get(name)
-        v = np.asarray(value, dtype=float)
-        if arr is None:
-            arr = np.full((self.n_rows, *v.shape), np.nan)
-            self.arrays[name] = arr
-        arr[row] = v
-
-    def get(self, name: str, shape: tuple[int, ...]) -> FloatArray:
-        arr = self.arrays.get(name)
-        if arr is None:
-            return np.full((self.rows, *shape), np.nan)
-        return arr[: self.rows].copy()
+    def __init__(self, outcome: RunOutcome) -> None:
+        super().__init__(outcome.message)
+        self.outcome = outcome
 
 
-def _add_noise(meas: Measurement, noise: Any, rng: np.random.Generator) -> Measurement:
-    """Zero-mean Gaussian noise, drawn in a fixed order (q, ζ per robot, then X_o, V_o)."""
-
-    def noisy(x: FloatArray, std: float) -> FloatArray:
-        return x + rng.normal(0.0, std, x.shape) if std > 0.0 else x
-
-    return dataclasses.replace(
-        meas,
-        q=tuple(noisy(q, noise.q) for q in meas.q),
-        zeta=tuple(noisy(z, noise.zeta) for z in meas.zeta),
-        X_o=noisy(meas.X_o, noise.X_o),
-        V_o=noisy(meas.V_o, noise.V_o),
-    )
-
-
-def internal_wrenches(
-    payload: Payload, X_o: FloatArray, f: FloatArray, attached: FloatArray | None = None
-) -> FloatArray:
-    """The internal part ``f - W⁺ W f`` (equal-sharing W⁺, :func:`comanip.payload.internal_part`)
-    of every sample's grasp wrenches at once.
-
-    Parameters
-    ----------
-    X_o : ndarray, shape (n, p)
-        Object poses.
-    f : ndarray, shape (n, N, k)
-        Grasp wrenches.
-    attached : ndarray, shape (n, N), optional
-        Which grasps were attached at each sample (nonzero: attached; default all). The internal
-        part of a sample is taken over its attached grasps (W and W⁺ of those only): an open
-        grasp transmits nothing, and the equal share the full W⁺ would give it is not an
-        internal wrench. Open grasps get zero rows.
-
-    Returns
-    -------
-    ndarray, shape (n, N, k)
-        NaN where the pose or the wrenches are not finite.
-    """
-    n, N, k = f.shape
-    out = np.full_like(f, np.nan)
-    ok = np.all(np.isfinite(X_o), axis=1) & np.all(np.isfinite(f.reshape(n, -1)), axis=1)
-    if not ok.any():
-        return out
-    if payload.task_dim != 4:  # pragma: no cover - the plant implements only the 4-DoF task
-        for j in np.flatnonzero(ok):
-            out[j] = internal_part(payload, X_o[j], f[j].ravel()).reshape(N, k)
-        return out
-    # W_i = [[I3, 0], [(-r_y, r_x, 0), 1]] with r_i = Rz(β) p_i (comanip.payload.grasp_map),
-    # stacked for every sample; W⁺ = Wᵀ (W Wᵀ)⁻¹ is the Moore-Penrose (equal-sharing) inverse.
-    X = X_o[ok]
-    P = np.array([g.position for g in payload.grasps])
-    c, s = np.cos(X[:, 3]), np.sin(X[:, 3])
-    rx = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1]
-    ry = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1]
-    m = X.shape[0]
-    W = np.zeros((m, 4, N, 4))
-    W[:, 0, :, 0] = W[:, 1, :, 1] = W[:, 2, :, 2] = W[:, 3, :, 3] = 1.0
-    W[:, 3, :, 0] = -ry
-    W[:, 3, :, 1] = rx
-    fv = f[ok]
-    if attached is not None:
-        # Open grasps: zero blocks of W (and of f), so W Wᵀ sums over the attached ones only.
-        mask = (np.asarray(attached, dtype=float)[ok] != 0.0).astype(float)
-        W = W * mask[:, None, :, None]
-        fv = fv * mask[:, :, None]
-    W = W.reshape(m, 4, 4 * N)
-    fv = fv.reshape(m, 4 * N)
-    F_o = np.einsum("mij,mj->mi", W, fv)
-    G = W @ np.swapaxes(W, 1, 2)
-    none = ~np.any(G != 0.0, axis=(1, 2))  # no grasp attached: nothing is internal
-    G[none] = np.eye(4)
-    lam = np.linalg.solve(G, F_o[..., None])[..., 0]
-    out[ok] = (fv - np.einsum("mji,mj->mi", W, lam)).reshape(m, N, 4)
-    return out
-
-
-def _record_rows(n_steps: int, every: int) -> list[int]:
+def _record_rows(n_steps: int, every: int) -> dict[int, int]:
+    """Control step → row of the steps that are recorded (every n-th and the last)."""
     rows = list(range(0, n_steps + 1, every))
     if rows[-1] != n_steps:
         rows.append(n_steps)
-    return rows
+    return {k: j for j, k in enumerate(rows)}
 
 
-def _failure(exc: BaseException, t: float, step: int) -> dict[str, Any]:
-    if isinstance(exc, SimulationDivergedError):
-        return {"kind": "diverged", "time": exc.time, "step": exc.step, "quantity": exc.quantity}
-    if isinstance(exc, SingularityError):
-        when = exc.time if exc.time is not None else t
-        return {"kind": "singular", "time": when, "step": step, "quantity": "kkt"}
-    if isinstance(exc, KeyboardInterrupt):
-        return {"kind": "interrupted", "time": t, "step": step, "quantity": ""}
-    return {"kind": "event", "time": t, "step": step, "quantity": type(exc).__name__}
+def _progress_bar(
+    settings: RunSettings, progress: bool | None, progress_file: TextIO | None
+) -> Any:
+    if progress is None:
+        stream = progress_file if progress_file is not None else sys.stderr
+        progress = bool(getattr(stream, "isatty", lambda: False)())
+    if not progress:
+        return None
+    from tqdm import tqdm  # only when shown: a refusal or a quiet run does not pay for it
+
+    return tqdm(
+        total=settings.n_steps,
+        delay=2.0,
+        unit="step",
+        file=progress_file,
+        desc=settings.label,
+        leave=False,
+    )
 
 
 def simulate(
-    built: BuiltScenario,
-    controller: Any = None,
+    plant: Plant[Any],
+    controller: Controller,
+    trajectory: Trajectory,
+    settings: RunSettings,
+    initial_state: PlantStateLike,
     *,
+    sensors: Sensors | None = None,
+    supervisor: Supervisor | None = None,
+    actuators: Actuators | None = None,
+    events: Sequence[Event] = (),
+    payload: Payload | None = None,
+    stop: StopRequest | None = None,
     progress: bool | None = None,
     progress_file: TextIO | None = None,
+    controller_name: str = "",
+    robot_names: Sequence[str] = (),
     meta: Mapping[str, Any] | None = None,
+    extras: Mapping[str, FloatArray] | None = None,
 ) -> SimResult:
-    """Run a built scenario.
+    """Run ``controller`` on ``plant`` from ``initial_state`` (module docstring).
 
     Parameters
     ----------
-    built : BuiltScenario
-    controller : optional
-        A controller (default: ``built.make_controller()``, the scenario's).
+    plant : Plant
+        Anything that satisfies :class:`comanip.interfaces.Plant`.
+    controller : Controller
+        Anything that satisfies :class:`comanip.interfaces.Controller`; a
+        :class:`~comanip.interfaces.ReconfigurableController` is told of events and of grasps
+        open at the start.
+    trajectory : Trajectory
+        The desired object motion (recorded beside the actual one).
+    settings : RunSettings
+    initial_state : PlantStateLike
+        The plant's state at t = 0.
+    sensors : Sensors, optional
+        What the controller measures (default: exact measurements, grasp wrenches one plant
+        step late).
+    supervisor : Supervisor, optional
+        The released robots' own law (e.g. :class:`comanip.control.SafeStopSupervisor`);
+        required for a run with release events.
+    actuators : Actuators, optional
+        Torque saturation (default: none).
+    events : sequence of Release, Attach, PayloadChange
+        Applied in time order.
+    payload : Payload, optional
+        The object's description, for the internal part of the grasp wrenches (NaN without).
+    stop : StopRequest, optional
+        Polled at every control step (a signal handler's way to stop the run).
     progress : bool, optional
         Show a tqdm progress bar (after 2 s of running). Default: when stderr is a terminal.
     progress_file : file, optional
         Where the bar goes (default stderr).
-    meta : mapping, optional
-        Extra entries for ``SimResult.meta`` (e.g. the command line).
+    controller_name, robot_names, meta, extras
+        Labels, metadata and extra arrays stored with the result.
 
     Returns
     -------
     SimResult
-        ``success`` False, with a message naming time, step and quantity, when a guard fired,
-        the plant met a singularity, an event could not be applied, or the run was interrupted
-        (Ctrl-C); the series then hold everything recorded up to the failure.
+        ``success`` False, with ``meta["outcome"]`` naming the status, time, step and quantity,
+        when a guard fired, the plant or the controller met a singularity, an event could not be
+        applied, or the run was interrupted; the series then hold everything recorded up to it.
     """
-    sc = built.scenario
-    run = sc.scenario
-    guards = sc.guards
-    n_steps = run.n_steps
-    n_sub = run.substeps
-    T = run.control_period
-    h = T / n_sub
-    method = run.integrator
-    rows = _record_rows(n_steps, run.record_every)
-    row_of = {k: j for j, k in enumerate(rows)}
-    # One spare row for a failure sample that falls between recording instants.
-    rec = _Recorder(len(rows) + 1)
-    ctrl = controller if controller is not None else built.make_controller()
-    ctx = RunContext(built.plant, built.initial_state, ctrl)
-    ctx.residual_allowance = np.zeros(built.plant.n_robots)
-    trajectory = built.trajectory
-    noise = sc.noise
-    rng = np.random.default_rng(noise.seed) if noise.enabled else None
-    events = list(sc.events)
-    N = built.plant.n_robots
-    open_at_start = [i for i, a in enumerate(built.initial_state.attached) if not a]
+    N = len(initial_state.q)
+    T = settings.control_period
+    h = T / settings.substeps
+    method = settings.integrator
+    n_steps = settings.n_steps
+    row_of = _record_rows(n_steps, settings.record_every)
+    rec = Recorder()
+    sensors = sensors if sensors is not None else Sensors()
+    sensors.reset()
+    if supervisor is not None:
+        supervisor.reset()
+    pending = sorted(events, key=lambda e: e.time)
+    ctx = RunContext(plant, initial_state, supervisor)
+    ctx.residual_allowance = np.zeros(N)
+    reconfigurable = isinstance(controller, ReconfigurableController)
+    open_at_start = [i for i, a in enumerate(initial_state.attached) if not a]
     # The attachment mask is recorded only where it can change (no cost for the others).
-    track_attached = bool(events) or bool(open_at_start)
-    ctrl_gravity = float(built.controller_options.get("gravity", GRAVITY))
-
-    if progress is None:
-        stream = progress_file if progress_file is not None else sys.stderr
-        progress = bool(getattr(stream, "isatty", lambda: False)())
-    bar = tqdm(
-        total=n_steps,
-        disable=not progress,
-        delay=2.0,
-        unit="step",
-        file=progress_file,
-        desc=f"{run.name} [{sc.controller.name}]",
-        leave=False,
-    )
+    track_attached = bool(pending) or bool(open_at_start)
+    if any(isinstance(e, Release) for e in pending) and supervisor is None:
+        raise ConfigError("events: a release event needs a supervisor (the robot's safe stop)")
+    bar = _progress_bar(settings, progress, progress_file)
     started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     wall0 = time.perf_counter()
     k = 0
-    success, message = True, "completed"
-    failure: dict[str, Any] | None = None
+    outcome = RunOutcome(RunStatus.COMPLETED, "completed")
 
-    def record_state(row: int, state: PlantState, residual: FloatArray) -> None:
+    def record_state(row: int, state: PlantStateLike, residual: FloatArray) -> None:
         X_d, V_d, _ = trajectory.evaluate(state.t)
         rec.put(row, "t", state.t)
         rec.put(row, "X_d", X_d)
@@ -416,24 +484,25 @@ def simulate(
         rec.put(row, "grasp_residual", residual)
         if track_attached:
             rec.put(row, "attached", state.attached)
-        rec.rows = max(rec.rows, row + 1)
+        rec.close_row(row)
+
+    def stopping_sample(state: PlantStateLike, residual: FloatArray | None = None) -> int:
+        """Record the state where the run stops (a spare row between recording instants)."""
+        row = row_of.get(k, rec.rows)
+        record_state(row, state, ctx.plant.grasp_residual(state) if residual is None else residual)
+        return row
 
     try:
-        meas = ctx.plant.measure(ctx.state)
-        if rng is not None:
-            meas = _add_noise(meas, noise, rng)
-        ctrl.reset(meas)
+        controller.reset(sensors.observe(ctx.plant.measure(ctx.state)))
         if open_at_start:
-            set_active = getattr(ctrl, "set_grasp_active", None)
-            if set_active is None:
+            if not reconfigurable:
                 raise ConfigError(
                     f"robots[{open_at_start[0]}].attached = false, but controller "
-                    f"{type(ctrl).__name__} has no set_grasp_active(i, active) to leave an open "
-                    "grasp out of its load distribution"
+                    f"{type(controller).__name__} has no set_grasp_active(i, active) to leave an "
+                    "open grasp out of its load distribution"
                 )
             for i in open_at_start:
-                set_active(i, False)
-        measured_wrenches: FloatArray | None = None  # none before the first plant step
+                controller.set_grasp_active(i, False)  # type: ignore[attr-defined]
         for k in range(n_steps + 1):
             state = ctx.state
             t = state.t
@@ -442,57 +511,79 @@ def simulate(
                     state,
                     ctx.plant,
                     k,
-                    guards.max_abs,
-                    np.maximum(guards.max_grasp_residual, ctx.residual_allowance),
+                    settings.max_abs,
+                    np.maximum(settings.max_grasp_residual, ctx.residual_allowance),
                 )
                 if ctx.residual_allowance.any():
-                    closed = np.max(np.abs(residual), axis=1) <= guards.max_grasp_residual
+                    closed = np.max(np.abs(residual), axis=1) <= settings.max_grasp_residual
                     ctx.residual_allowance[closed] = 0.0
             except SimulationDivergedError:
-                # The failing sample: its state as it was, command columns left NaN.
-                row = row_of.get(k, rec.rows)
-                record_state(row, state, ctx.plant.grasp_residual(state))
+                stopping_sample(state)  # its state as it was, command columns left NaN
                 raise
-            while events and events[0].time <= t + 1e-9 * T:
-                ev = events.pop(0)
+            if stop is not None and stop.signal is not None:
+                stopping_sample(state, residual)
+                name = signal.Signals(stop.signal).name
+                raise _RunStoppedError(
+                    RunOutcome(
+                        RunStatus.INTERRUPTED,
+                        f"interrupted by {name} at t = {t:.6g} s (step {k})",
+                        t,
+                        k,
+                        name,
+                        stop.signal,
+                    )
+                )
+            while pending and pending[0].time <= t + 1e-9 * T:
+                ev = pending.pop(0)
                 try:
                     EVENT_HANDLERS[ev.kind](ev, ctx)
                 except ConfigError as exc:
-                    raise _EventFailedError(
-                        f"event {ev.kind} failed at t = {t:.6g} s (step {k}): {exc}"
+                    stopping_sample(ctx.state)
+                    raise _RunStoppedError(
+                        RunOutcome(
+                            RunStatus.EVENT_FAILED,
+                            f"event {ev.kind} failed at t = {t:.6g} s (step {k}): {exc}",
+                            t,
+                            k,
+                            ev.kind,
+                        )
                     ) from exc
                 ctx.log.append({"time": t, **dataclasses.asdict(ev), **ctx.event_info})
                 ctx.event_info.clear()
             state = ctx.state
-            on_event = getattr(ctrl, "on_event", None)
             while ctx.notifications and min(n[0] for n in ctx.notifications) <= t + 1e-9 * T:
                 ctx.notifications.sort()
                 _, kind, robot = ctx.notifications.pop(0)
                 ctx.detections.append((t, kind, robot))
-                if kind == "attach":
-                    ctx.stopped.pop(robot, None)  # the controller drives it again from now on
-                if on_event is not None:
-                    on_event(kind, robot, t)
-            meas = ctx.plant.measure(state)
-            if measured_wrenches is not None:
-                # A grasp force sensor one plant step late: the wrenches at the start of the
-                # last plant step, under the previous command.
-                meas = dataclasses.replace(meas, grasp_wrenches=measured_wrenches)
-            if rng is not None:
-                meas = _add_noise(meas, noise, rng)
-            command = ctrl.step(t, meas)
-            if ctx.stopped:
-                command = _safe_stop_commands(ctx, built, command, meas, ctrl_gravity)
+                if supervisor is not None:
+                    supervisor.on_detected(kind, robot, t)
+                if reconfigurable:
+                    controller.on_event(kind, robot, t)  # type: ignore[attr-defined]
+            meas = sensors.observe(ctx.plant.measure(state))
             try:
-                _guard_torques(command.tau, t, k, guards.max_abs)
+                command = controller.step(t, meas)
+            except SingularityError as exc:
+                stopping_sample(state, residual)
+                raise _RunStoppedError(
+                    RunOutcome(
+                        RunStatus.CONTROLLER_SINGULAR,
+                        f"controller singular at t = {t:.6g} s (step {k}): {exc}",
+                        t,
+                        k,
+                        "controller",
+                    )
+                ) from exc
+            if supervisor is not None:
+                command = supervisor.command(controller, meas, command)
+            try:
+                _guard_torques(command.tau, t, k, settings.max_abs)
             except SimulationDivergedError:
                 # The failing sample: the state and the command that tripped the guard.
-                row = row_of.get(k, rec.rows)
-                record_state(row, state, residual)
+                row = stopping_sample(state, residual)
                 for i in range(N):
                     rec.put(row, f"tau_command_{i}", command.tau[i])
                 raise
-            tau = ctx.plant.saturate(command.tau)
+            tau = actuators.apply(command) if actuators is not None else command.tau
             rec_row = row_of.get(k)
             if rec_row is not None:
                 row = rec_row
@@ -501,129 +592,120 @@ def simulate(
                     rec.put(row, f"tau_{i}", tau[i])
                     rec.put(row, f"tau_command_{i}", command.tau[i])
                 # The power flows are the costly part of the diagnostics: only when recorded.
-                diag = ctrl.diagnostics(power_flows=run.record_power_flows)
+                diag = controller.diagnostics(power_flows=settings.record_power_flows)
                 rec.put(row, "theta_hat_object", diag.theta_hat_object)
                 for i, th in enumerate(diag.theta_hat_bodies):
                     rec.put(row, f"theta_hat_bodies_{i}", th)
                 rec.put(row, "V_o_r", diag.V_o_r)
                 rec.put(row, "f_d", diag.f_d)
                 rec.put(row, "s", diag.s)
-                if run.record_power_flows:
+                if settings.record_power_flows:
                     for i, pf in enumerate(diag.power_flows):
                         if np.size(pf):
                             rec.put(row, f"power_flows_{i}", pf)
             if k == n_steps:
                 if rec_row is not None:  # no step follows the last sample: solve for them
-                    f = ctx.plant.forward_dynamics(state, tau).grasp_wrenches
-                    rec.put(rec_row, "grasp_wrenches", f)
+                    rec.put(rec_row, "grasp_wrenches", ctx.plant.grasp_wrenches(state, tau))
                 break
-            for sub in range(n_sub):
+            for sub in range(settings.substeps):
                 state, f = ctx.plant.step_with_wrenches(state, tau, h, method)
                 if sub == 0 and rec_row is not None:
                     # The wrenches at the start of the control step, i.e. at the recorded state.
                     rec.put(rec_row, "grasp_wrenches", f)
                 if not (np.all(np.isfinite(state.X_o)) and np.all(np.isfinite(state.V_o))):
                     break  # the guard at the top of the next control step reports it
-            measured_wrenches = f
+            sensors.record_wrenches(f)
             ctx.state = state
-            if k % 100 == 99:
+            if bar is not None and k % 100 == 99:
                 bar.update(100)
-    except (SimulationDivergedError, SingularityError) as exc:
-        success, message = False, str(exc)
-        failure = _failure(exc, ctx.state.t, k)
-        if isinstance(exc, SingularityError):
-            message = f"singular at t = {failure['time']:.6g} s (step {k}): {exc}"
-    except _EventFailedError as exc:
-        success, message = False, str(exc)
-        failure = _failure(exc, ctx.state.t, k)
-    except KeyboardInterrupt as exc:
-        success, message = False, f"interrupted at t = {ctx.state.t:.6g} s (step {k})"
-        failure = _failure(exc, ctx.state.t, k)
+    except _RunStoppedError as exc:
+        outcome = exc.outcome
+    except SimulationDivergedError as exc:
+        outcome = RunOutcome(RunStatus.DIVERGED, str(exc), exc.time, exc.step, exc.quantity)
+    except SingularityError as exc:
+        when = exc.time if exc.time is not None else ctx.state.t
+        outcome = RunOutcome(
+            RunStatus.PLANT_SINGULAR,
+            f"singular at t = {when:.6g} s (step {k}): {exc}",
+            when,
+            k,
+            "kkt",
+        )
+    except KeyboardInterrupt:
+        # An interrupt outside a StopRequest (a library caller's Ctrl-C): the last complete
+        # state is recorded as the stopping sample unless it already is.
+        state = ctx.state
+        last_t = rec.get("t", ())[-1] if rec.rows else np.nan
+        if last_t != state.t:
+            # A failing record (a state the plant cannot evaluate) must not hide the interrupt.
+            with contextlib.suppress(ComanipError, FloatingPointError):
+                stopping_sample(state)
+        outcome = RunOutcome(
+            RunStatus.INTERRUPTED,
+            f"interrupted by SIGINT at t = {state.t:.6g} s (step {k})",
+            state.t,
+            k,
+            "SIGINT",
+            int(signal.SIGINT),
+        )
     finally:
-        bar.close()
+        if bar is not None:
+            bar.close()
     wall = time.perf_counter() - wall0
-    return _assemble(built, ctrl, rec, success, message, wall, failure, ctx, started, meta)
-
-
-def _safe_stop_commands(
-    ctx: RunContext, built: BuiltScenario, command: Command, meas: Measurement, gravity: float
-) -> Command:
-    """The command with every released robot's torques replaced by its safe stop.
-
-    A stop is built at the control step of its release (the event is applied before the
-    measurement and the controller's step), holding the arm configuration measured then, with
-    the gravity model of the controller's estimates of that robot's bodies used for that step
-    (``diagnostics().theta_hat_bodies[i]``; θ̂(0) of the scenario for a controller that reports
-    none).
-    """
-    tau = list(command.tau)
-    for i, law in ctx.stopped.items():
-        if law is None:
-            theta = np.asarray(ctx.controller.diagnostics(power_flows=False).theta_hat_bodies[i])
-            if theta.size == 0 and built.estimates is not None:
-                theta = np.array([e.theta0 for e in built.estimates[1][i]])
-            law = SafeStop(built.robots[i], theta, meas.q[i], gravity=gravity)
-            ctx.stopped[i] = law
-        tau[i] = law.command(meas.q[i], meas.zeta[i])
-    return Command(tuple(tau))
+    info: dict[str, Any] = {
+        "started": started,
+        "versions": versions(),
+        "n_steps": n_steps,
+        "substeps": settings.substeps,
+        "events": ctx.log,
+        "detections": [{"time": t, "kind": kd, "robot": i} for t, kd, i in ctx.detections],
+        "failure": outcome.failure(),
+        "outcome": outcome.to_dict(),
+        **(dict(meta) if meta else {}),
+    }
+    return _assemble(
+        rec, initial_state, outcome, wall, payload, controller_name, robot_names, info, extras
+    )
 
 
 def _assemble(
-    built: BuiltScenario,
-    ctrl: Any,
-    rec: _Recorder,
-    success: bool,
-    message: str,
+    rec: Recorder,
+    initial_state: PlantStateLike,
+    outcome: RunOutcome,
     wall: float,
-    failure: dict[str, Any] | None,
-    ctx: RunContext,
-    started: str,
-    meta: Mapping[str, Any] | None,
+    payload: Payload | None,
+    controller_name: str,
+    robot_names: Sequence[str],
+    info: dict[str, Any],
+    more_extras: Mapping[str, FloatArray] | None,
 ) -> SimResult:
-    sc = built.scenario
-    robots = built.robots
-    N = len(robots)
-    k = built.payload.task_dim
-    p = built.payload.pose_size
+    N = len(initial_state.q)
+    k = len(initial_state.V_o)
+    p = len(initial_state.X_o)
+    nq = [len(q) for q in initial_state.q]
+    n_dof = [len(z) for z in initial_state.zeta]
     X_d = rec.get("X_d", (p,))
     X_o = rec.get("X_o", (p,))
     grasp_wrenches = rec.get("grasp_wrenches", (N, k))
     extras: dict[str, FloatArray] = {}
-    attached = rec.get("attached", (N,)) if "attached" in rec.arrays else None
+    attached = rec.get("attached", (N,)) if "attached" in rec else None
     if attached is not None:
         extras["attached"] = attached
     for name in ("V_o_r", "f_d", "s"):
-        if name in rec.arrays:
+        if name in rec:
             extras[name] = rec.get(name, ())
     for i in range(N):
         for name in (f"tau_command_{i}", f"power_flows_{i}"):
-            if name in rec.arrays:
+            if name in rec:
                 extras[name] = rec.get(name, ())
-    est = built.estimates
-    truth = built.truth
-    if est is not None:
-        obj, bodies = est
-        extras["theta_lower_object"] = np.asarray(obj.bounds.lower)
-        extras["theta_upper_object"] = np.asarray(obj.bounds.upper)
-        for i, robot_est in enumerate(bodies):
-            extras[f"theta_lower_bodies_{i}"] = np.array([b.bounds.lower for b in robot_est])
-            extras[f"theta_upper_bodies_{i}"] = np.array([b.bounds.upper for b in robot_est])
-    if truth is not None:
-        extras["theta_true_object"] = np.asarray(truth.theta_object)
-        for i, th in enumerate(truth.theta_bodies):
-            extras[f"theta_true_bodies_{i}"] = np.asarray(th)
-    info: dict[str, Any] = {
-        "seed": sc.scenario.seed,
-        "noise_seed": sc.noise.seed,
-        "started": started,
-        "versions": versions(),
-        "n_steps": sc.scenario.n_steps,
-        "substeps": sc.scenario.substeps,
-        "events": ctx.log,
-        "detections": [{"time": t, "kind": kd, "robot": i} for t, kd, i in ctx.detections],
-        "failure": failure,
-        **(dict(meta) if meta else {}),
-    }
+    if more_extras:
+        extras.update(more_extras)
+    if payload is not None:
+        from comanip.payload import internal_wrenches
+
+        internal = internal_wrenches(payload, X_o, grasp_wrenches, attached)
+    else:
+        internal = np.full_like(grasp_wrenches, np.nan)
     return SimResult(
         t=rec.get("t", ()),
         X_d=X_d,
@@ -631,22 +713,22 @@ def _assemble(
         X_o=X_o,
         V_o=rec.get("V_o", (k,)),
         error=tracking_error(X_d, X_o, k),
-        q=tuple(rec.get(f"q_{i}", (r.nq,)) for i, r in enumerate(robots)),
-        zeta=tuple(rec.get(f"zeta_{i}", (r.n_dof,)) for i, r in enumerate(robots)),
-        tau=tuple(rec.get(f"tau_{i}", (r.n_dof,)) for i, r in enumerate(robots)),
+        q=tuple(rec.get(f"q_{i}", (nq[i],)) for i in range(N)),
+        zeta=tuple(rec.get(f"zeta_{i}", (n_dof[i],)) for i in range(N)),
+        tau=tuple(rec.get(f"tau_{i}", (n_dof[i],)) for i in range(N)),
         grasp_wrenches=grasp_wrenches,
-        internal_wrenches=internal_wrenches(built.payload, X_o, grasp_wrenches, attached),
+        internal_wrenches=internal,
         grasp_residual=rec.get("grasp_residual", (N, k)),
         theta_hat_object=rec.get("theta_hat_object", (13,)),
+        # Bodies: the platform and one per arm joint (ζ = (v, ω, q̇_1..n)).
         theta_hat_bodies=tuple(
-            rec.get(f"theta_hat_bodies_{i}", (r.n_bodies, 13)) for i, r in enumerate(robots)
+            rec.get(f"theta_hat_bodies_{i}", (n_dof[i] - 1, 13)) for i in range(N)
         ),
-        success=success,
-        message=message,
+        success=outcome.success,
+        message=outcome.message,
         wall_time_s=wall,
-        controller=sc.controller.name,
-        robot_names=tuple(r.name for r in robots),
-        scenario=scenario_to_dict(sc),
+        controller=controller_name,
+        robot_names=tuple(robot_names) if robot_names else tuple(f"robot{i + 1}" for i in range(N)),
         extras=extras,
         meta=info,
     )

@@ -16,17 +16,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comanip.adaptation import ParameterBounds, parameter_bounds
 from comanip.errors import ConfigError, DimensionError
+from comanip.interfaces import Controller, ReconfigurableController
 from comanip.payload import Payload
 from comanip.rigid_body import N_PARAMETERS
 from comanip.robots.description import MobileManipulator
-from comanip.signals import Command, Measurement
+from comanip.signals import ControllerDiagnostics
 
 __all__ = [
     "BodyEstimate",
@@ -39,93 +39,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-
-class Controller(Protocol):
-    """What every comanip controller offers (and all a simulator may use)."""
-
-    @property
-    def period(self) -> float:
-        """Control period, s; the command is held constant over it (zero-order hold)."""
-        ...
-
-    def reset(self, measurement: Measurement) -> None:
-        """Return to the initial estimates and forget the past; check the measurement's shapes."""
-        ...
-
-    def step(self, t: float, measurement: Measurement) -> Command:
-        """The actuator command for time t from the measurement taken at t."""
-        ...
-
-    def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
-        """Internal quantities of the last :meth:`step`; ``power_flows=False`` may skip the
-        (costly) virtual power flows, leaving empty arrays in their place."""
-        ...
-
-
-class ReconfigurableController(Controller, Protocol):
-    """A controller that can be told of grasps that open and close at run time (optional).
-
-    Every built-in controller implements it (:class:`comanip.control.reconfig.GraspActivity`).
-    The simulator calls :meth:`on_event` ``detection_delay`` after a release or attach, and
-    :meth:`set_grasp_active` ``(i, False)`` after :meth:`reset` for every robot whose grasp is
-    open at the start; a controller without these methods cannot run such scenarios.
-    """
-
-    def set_grasp_active(self, i: int, active: bool) -> None:
-        """Include or leave out grasp i from the load distribution (only the distribution
-        changes: ``f_d,i = 0``, W⁺ over the active grasps)."""
-        ...
-
-    def set_robot_commanded(self, i: int, commanded: bool) -> None:
-        """Drive robot i or not (zero torques and frozen estimates when not)."""
-        ...
-
-    def on_event(self, kind: str, robot: int, t: float) -> None:
-        """A detected ``"release"`` (drop grasp i, stop commanding robot i) or ``"attach"``
-        (take it back); other kinds are ignored."""
-        ...
-
-
-@dataclass(frozen=True)
-class ControllerDiagnostics:
-    """Internal quantities of one control step.
-
-    Attributes
-    ----------
-    theta_hat_object : ndarray, shape (13,)
-        Object estimate θ̂_o USED for this step's command (the adaptation update made at the end
-        of the step shows in the next step's diagnostics).
-    theta_hat_bodies : tuple of ndarray
-        Per robot, shape (1 + n, 13): platform, links 1..n; the estimates used for this step.
-    V_o_r : ndarray, shape (k,)
-        Required object velocity (paper eq. 9), world-aligned.
-    f_d : ndarray, shape (N, k)
-        Desired grasp wrenches ``W⁺ F_o_r + f_int`` (paper eq. 8): what each robot is to apply
-        to the object, world-aligned at the grasp point.
-    s : ndarray, shape (N, k)
-        Grasp velocity errors ``s_i = W_i^T V_o_r - J_i ζ_i``.
-    power_flows : tuple of ndarray
-        Per robot, shape (n + 2, 2): the virtual power ``(V_r - V)^T (F_r - F)`` (DESIGN §2) at
-        every cut -- row 0 the wheels/ground cut of the platform, rows 1..n the joints, row n + 1
-        the grasp -- seen from the parent (column 0) and from the child (column 1) side. See
-        :func:`comanip.control.recursion.cut_power_flows` for the exact definition and for how
-        the actual cut forces F are reconstructed at run time. Empty arrays for a controller that
-        has no VDC recursion.
-    zeta_r : tuple of ndarray
-        Per robot, the required reduced velocity ζ_r (empty for a non-VDC controller).
-    t : float
-        Time of the step, s.
-    """
-
-    theta_hat_object: FloatArray
-    theta_hat_bodies: tuple[FloatArray, ...]
-    V_o_r: FloatArray
-    f_d: FloatArray
-    s: FloatArray
-    power_flows: tuple[FloatArray, ...]
-    zeta_r: tuple[FloatArray, ...] = ()
-    t: float = float("nan")
 
 
 def _float_array(value: ArrayLike, name: str) -> FloatArray:

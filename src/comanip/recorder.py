@@ -1,0 +1,95 @@
+"""Recording of a run's series, in memory that grows with the run.
+
+A :class:`Recorder` keeps named arrays of samples in fixed-size chunks allocated as the run
+reaches them, so that nothing proportional to the scenario's duration is reserved before the
+first step (a 600 s scenario starts like a 1 s one) and a run that stops early (divergence,
+singularity, Ctrl-C) holds exactly the prefix it recorded. Unfilled entries of a row (a name first
+seen at a later row, or the command columns of a failure sample) are NaN, never stale numbers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Recorder"]
+
+FloatArray = NDArray[np.float64]
+
+CHUNK_ROWS = 1024
+"""Rows per chunk: about 1.5 KB × 1024 of memory per chunk of every series for the reference
+scenario, and few enough chunks that the final concatenation is cheap."""
+
+
+class _Series:
+    """One named series: a list of (CHUNK_ROWS, *shape) chunks."""
+
+    __slots__ = ("chunks", "shape")
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.shape = shape
+        self.chunks: list[FloatArray] = []
+
+    def put(self, row: int, value: FloatArray, chunk_rows: int) -> None:
+        c, r = divmod(row, chunk_rows)
+        while len(self.chunks) <= c:
+            self.chunks.append(np.full((chunk_rows, *self.shape), np.nan))
+        self.chunks[c][r] = value
+
+    def take(self, rows: int, chunk_rows: int) -> FloatArray:
+        out = np.full((rows, *self.shape), np.nan)
+        for c, chunk in enumerate(self.chunks):
+            lo = c * chunk_rows
+            if lo >= rows:
+                break
+            n = min(chunk_rows, rows - lo)
+            out[lo : lo + n] = chunk[:n]
+        return out
+
+
+class Recorder:
+    """Named series of samples; rows are filled in increasing order, a row at a time.
+
+    Parameters
+    ----------
+    chunk_rows : int
+        Rows per allocated chunk (default :data:`CHUNK_ROWS`).
+    """
+
+    def __init__(self, chunk_rows: int = CHUNK_ROWS) -> None:
+        if chunk_rows < 1:
+            raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
+        self.chunk_rows = chunk_rows
+        self._series: dict[str, _Series] = {}
+        self.rows = 0
+        """Number of complete rows (those :meth:`close_row` was called for)."""
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._series
+
+    def put(self, row: int, name: str, value: Any) -> None:
+        """Set sample ``row`` of series ``name`` (created, NaN-filled, at its first value)."""
+        v = np.asarray(value, dtype=float)
+        series = self._series.get(name)
+        if series is None:
+            series = _Series(v.shape)
+            self._series[name] = series
+        series.put(row, v, self.chunk_rows)
+
+    def close_row(self, row: int) -> None:
+        """Mark rows up to ``row`` as recorded."""
+        self.rows = max(self.rows, row + 1)
+
+    def get(self, name: str, shape: tuple[int, ...]) -> FloatArray:
+        """The recorded rows of ``name`` as one array (NaN of ``shape`` if never recorded)."""
+        series = self._series.get(name)
+        if series is None:
+            return np.full((self.rows, *shape), np.nan)
+        return series.take(self.rows, self.chunk_rows)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the chunks, bytes."""
+        return sum(c.nbytes for s in self._series.values() for c in s.chunks)

@@ -1,0 +1,169 @@
+"""One run of a built scenario: its stages made from the scenario, then `simulate`.
+
+:func:`run_scenario` is the convenient way to run a scenario file; it makes
+
+* the sensors from ``[noise]`` (seeded by ``noise.seed``), with the grasp force sensor one plant
+  step late;
+* the supervisor: every released robot's safe stop, from the controller's estimates
+  (:class:`comanip.control.SafeStopSupervisor`);
+* the actuators: each robot's torque limits (:class:`comanip.stages.Actuators`);
+* the events of ``[[events]]``, the run settings of ``[scenario]`` and ``[guards]``;
+
+and stores the resolved scenario, the seeds and the estimates' bounds and true values with the
+result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any, TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from comanip.control.supervisor import SafeStopSupervisor
+from comanip.interfaces import Controller
+from comanip.results import SimResult
+from comanip.scenario.build import BuiltScenario
+from comanip.scenario.model import (
+    AttachEventSpec,
+    ReleaseEventSpec,
+    Scenario,
+    scenario_to_dict,
+)
+from comanip.sim import Attach, Event, PayloadChange, Release, RunSettings, StopRequest, simulate
+from comanip.spatial import GRAVITY
+from comanip.stages import Actuators, MeasurementNoise, Sensors
+
+__all__ = ["run_events", "run_scenario", "run_sensors", "run_settings"]
+
+FloatArray = NDArray[np.float64]
+
+
+def run_settings(sc: Scenario, controller_name: str | None = None) -> RunSettings:
+    """The loop's settings from ``[scenario]`` and ``[guards]``."""
+    run = sc.scenario
+    name = controller_name if controller_name is not None else sc.controller.name
+    return RunSettings(
+        n_steps=run.n_steps,
+        control_period=run.control_period,
+        substeps=run.substeps,
+        integrator=run.integrator,
+        record_every=run.record_every,
+        record_power_flows=run.record_power_flows,
+        max_abs=sc.guards.max_abs,
+        max_grasp_residual=sc.guards.max_grasp_residual,
+        label=f"{run.name} [{name}]",
+    )
+
+
+def run_sensors(sc: Scenario) -> Sensors:
+    """The sensor stage from ``[noise]`` (its seed defaults to ``scenario.seed``)."""
+    n = sc.noise
+    seed = n.seed if n.seed is not None else sc.scenario.seed
+    return Sensors(MeasurementNoise(n.q, n.zeta, n.X_o, n.V_o, int(seed)))
+
+
+def run_events(sc: Scenario) -> tuple[Event, ...]:
+    """The loop's events from ``[[events]]``, in time order."""
+    out: list[Event] = []
+    for ev in sc.events:
+        if isinstance(ev, ReleaseEventSpec):
+            out.append(Release(time=ev.time, robot=ev.robot, detection_delay=ev.detection_delay))
+        elif isinstance(ev, AttachEventSpec):
+            out.append(
+                Attach(
+                    time=ev.time,
+                    robot=ev.robot,
+                    tolerance=ev.tolerance,
+                    detection_delay=ev.detection_delay,
+                )
+            )
+        else:
+            inertia = None if ev.inertia is None else tuple(tuple(r) for r in ev.inertia)
+            out.append(
+                PayloadChange(
+                    time=ev.time, mass=ev.mass, mass_factor=ev.mass_factor, inertia=inertia
+                )
+            )
+    return tuple(sorted(out, key=lambda e: e.time))
+
+
+def _estimate_extras(built: BuiltScenario) -> dict[str, FloatArray]:
+    extras: dict[str, FloatArray] = {}
+    if built.estimates is not None:
+        obj, bodies = built.estimates
+        extras["theta_lower_object"] = np.asarray(obj.bounds.lower)
+        extras["theta_upper_object"] = np.asarray(obj.bounds.upper)
+        for i, robot_est in enumerate(bodies):
+            extras[f"theta_lower_bodies_{i}"] = np.array([b.bounds.lower for b in robot_est])
+            extras[f"theta_upper_bodies_{i}"] = np.array([b.bounds.upper for b in robot_est])
+    if built.truth is not None:
+        extras["theta_true_object"] = np.asarray(built.truth.theta_object)
+        for i, th in enumerate(built.truth.theta_bodies):
+            extras[f"theta_true_bodies_{i}"] = np.asarray(th)
+    return extras
+
+
+def run_scenario(
+    built: BuiltScenario,
+    controller: Controller | None = None,
+    *,
+    stop: StopRequest | None = None,
+    progress: bool | None = None,
+    progress_file: TextIO | None = None,
+    meta: Mapping[str, Any] | None = None,
+) -> SimResult:
+    """Run a built scenario (module docstring).
+
+    Parameters
+    ----------
+    built : BuiltScenario
+    controller : Controller, optional
+        Default: ``built.make_controller()``, the scenario's.
+    stop : StopRequest, optional
+        Polled every control step (set by a signal handler to stop the run and keep its data).
+    progress, progress_file
+        The progress bar (:func:`comanip.sim.simulate`).
+    meta : mapping, optional
+        Extra entries for ``SimResult.meta`` (e.g. the command line).
+
+    Returns
+    -------
+    SimResult
+        See :func:`comanip.sim.simulate`.
+    """
+    sc = built.scenario
+    ctrl = controller if controller is not None else built.make_controller()
+    gravity = float(built.controller_options.get("gravity", GRAVITY))
+    fallback = None
+    if built.estimates is not None:
+        fallback = [np.array([e.theta0 for e in robot]) for robot in built.estimates[1]]
+    supervisor = SafeStopSupervisor(built.robots, fallback, gravity=gravity)
+    sensors = run_sensors(sc)
+    info: dict[str, Any] = {
+        "seed": sc.scenario.seed,
+        "noise_seed": sc.noise.seed,
+        **(dict(meta) if meta else {}),
+    }
+    result = simulate(
+        built.plant,
+        ctrl,
+        built.trajectory,
+        run_settings(sc),
+        built.initial_state,
+        sensors=sensors,
+        supervisor=supervisor,
+        actuators=Actuators([r.torque_limits() for r in built.robots]),
+        events=run_events(sc),
+        payload=built.payload,
+        stop=stop,
+        progress=progress,
+        progress_file=progress_file,
+        controller_name=sc.controller.name,
+        robot_names=tuple(r.name for r in built.robots),
+        meta=info,
+        extras=_estimate_extras(built),
+    )
+    return dataclasses.replace(result, scenario=scenario_to_dict(sc))
