@@ -89,6 +89,13 @@ class Recorder:
             return np.full((self.rows, *shape), np.nan)
         return series.take(self.rows, self.chunk_rows)
 
+    def pop(self, name: str, shape: tuple[int, ...]) -> FloatArray:
+        """:meth:`get`, releasing the series' chunks (assembling a long run's result then needs
+        the memory of one series more, not of the whole record twice)."""
+        out = self.get(name, shape)
+        self._series.pop(name, None)
+        return out
+
     @property
     def nbytes(self) -> int:
         """Memory held by the chunks, bytes."""

@@ -354,12 +354,19 @@ class _RunStoppedError(Exception):
         self.outcome = outcome
 
 
-def _record_rows(n_steps: int, every: int) -> dict[int, int]:
-    """Control step → row of the steps that are recorded (every n-th and the last)."""
-    rows = list(range(0, n_steps + 1, every))
-    if rows[-1] != n_steps:
-        rows.append(n_steps)
-    return {k: j for j, k in enumerate(rows)}
+class _RecordRows:
+    """Control step → row of the recorded steps (every n-th, and the last), by arithmetic: no
+    table proportional to the run's length."""
+
+    def __init__(self, n_steps: int, every: int) -> None:
+        self.n_steps, self.every = n_steps, every
+        self.last_row = (n_steps + every - 1) // every  # the row of step n_steps
+
+    def get(self, k: int) -> int | None:
+        """The row of control step k, or None if it is not recorded."""
+        if k % self.every == 0:
+            return k // self.every
+        return self.last_row if k == self.n_steps else None
 
 
 def _progress_bar(
@@ -450,7 +457,7 @@ def simulate(
     h = T / settings.substeps
     method = settings.integrator
     n_steps = settings.n_steps
-    row_of = _record_rows(n_steps, settings.record_every)
+    row_of = _RecordRows(n_steps, settings.record_every)
     rec = Recorder()
     sensors = sensors if sensors is not None else Sensors()
     sensors.reset()
@@ -488,7 +495,8 @@ def simulate(
 
     def stopping_sample(state: PlantStateLike, residual: FloatArray | None = None) -> int:
         """Record the state where the run stops (a spare row between recording instants)."""
-        row = row_of.get(k, rec.rows)
+        row = row_of.get(k)
+        row = rec.rows if row is None else row
         record_state(row, state, ctx.plant.grasp_residual(state) if residual is None else residual)
         return row
 
@@ -684,20 +692,20 @@ def _assemble(
     p = len(initial_state.X_o)
     nq = [len(q) for q in initial_state.q]
     n_dof = [len(z) for z in initial_state.zeta]
-    X_d = rec.get("X_d", (p,))
-    X_o = rec.get("X_o", (p,))
-    grasp_wrenches = rec.get("grasp_wrenches", (N, k))
+    X_d = rec.pop("X_d", (p,))
+    X_o = rec.pop("X_o", (p,))
+    grasp_wrenches = rec.pop("grasp_wrenches", (N, k))
     extras: dict[str, FloatArray] = {}
-    attached = rec.get("attached", (N,)) if "attached" in rec else None
+    attached = rec.pop("attached", (N,)) if "attached" in rec else None
     if attached is not None:
         extras["attached"] = attached
     for name in ("V_o_r", "f_d", "s"):
         if name in rec:
-            extras[name] = rec.get(name, ())
+            extras[name] = rec.pop(name, ())
     for i in range(N):
         for name in (f"tau_command_{i}", f"power_flows_{i}"):
             if name in rec:
-                extras[name] = rec.get(name, ())
+                extras[name] = rec.pop(name, ())
     if more_extras:
         extras.update(more_extras)
     if payload is not None:
@@ -707,22 +715,22 @@ def _assemble(
     else:
         internal = np.full_like(grasp_wrenches, np.nan)
     return SimResult(
-        t=rec.get("t", ()),
+        t=rec.pop("t", ()),
         X_d=X_d,
-        V_d=rec.get("V_d", (k,)),
+        V_d=rec.pop("V_d", (k,)),
         X_o=X_o,
-        V_o=rec.get("V_o", (k,)),
+        V_o=rec.pop("V_o", (k,)),
         error=tracking_error(X_d, X_o, k),
-        q=tuple(rec.get(f"q_{i}", (nq[i],)) for i in range(N)),
-        zeta=tuple(rec.get(f"zeta_{i}", (n_dof[i],)) for i in range(N)),
-        tau=tuple(rec.get(f"tau_{i}", (n_dof[i],)) for i in range(N)),
+        q=tuple(rec.pop(f"q_{i}", (nq[i],)) for i in range(N)),
+        zeta=tuple(rec.pop(f"zeta_{i}", (n_dof[i],)) for i in range(N)),
+        tau=tuple(rec.pop(f"tau_{i}", (n_dof[i],)) for i in range(N)),
         grasp_wrenches=grasp_wrenches,
         internal_wrenches=internal,
-        grasp_residual=rec.get("grasp_residual", (N, k)),
-        theta_hat_object=rec.get("theta_hat_object", (13,)),
+        grasp_residual=rec.pop("grasp_residual", (N, k)),
+        theta_hat_object=rec.pop("theta_hat_object", (13,)),
         # Bodies: the platform and one per arm joint (ζ = (v, ω, q̇_1..n)).
         theta_hat_bodies=tuple(
-            rec.get(f"theta_hat_bodies_{i}", (n_dof[i] - 1, 13)) for i in range(N)
+            rec.pop(f"theta_hat_bodies_{i}", (n_dof[i] - 1, 13)) for i in range(N)
         ),
         success=outcome.success,
         message=outcome.message,
