@@ -13,7 +13,9 @@ progress bar and notes.
 
 Exit codes: 0 success; 2 usage or configuration error (one line on stderr,
 ``comanip: error: <message>``); 3 a run failed -- diverged, singular or an event could not be
-applied -- after its data were saved (the message says where); 130 interrupted (data saved).
+applied -- after its data were saved (the message says where); 130 / 143 interrupted by SIGINT
+(Ctrl-C) / SIGTERM: the run stops at the next control step, the data recorded so far are saved,
+the figures are skipped (``comanip plot DIR`` draws them later).
 """
 
 from __future__ import annotations
@@ -35,12 +37,20 @@ from comanip.results import (
     save_result,
 )
 
-__all__ = ["EXIT_CONFIG", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "EXIT_OK", "main"]
+__all__ = [
+    "EXIT_CONFIG",
+    "EXIT_DIVERGED",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "EXIT_TERMINATED",
+    "main",
+]
 
 EXIT_OK = 0
 EXIT_CONFIG = 2
 EXIT_DIVERGED = 3
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = 130  # 128 + SIGINT
+EXIT_TERMINATED = 143  # 128 + SIGTERM
 
 DEFAULT_COMPARE = "paper,zhu,fixed,oracle,pd"
 
@@ -169,11 +179,26 @@ class _Context:
         return False if self.quiet else None
 
 
+def _interrupt_signal(result: SimResult) -> int | None:
+    """The signal number that interrupted the run, or None."""
+    import signal
+
+    outcome = result.meta.get("outcome") or {}
+    if outcome.get("status") != "interrupted":
+        return None
+    name = outcome.get("signal") or "SIGINT"
+    return int(getattr(signal, str(name), signal.SIGINT))
+
+
 def _exit_code(result: SimResult) -> int:
     if result.success:
         return EXIT_OK
-    failure = result.meta.get("failure") or {}
-    return EXIT_INTERRUPTED if failure.get("kind") == "interrupted" else EXIT_DIVERGED
+    signum = _interrupt_signal(result)
+    if signum is not None:
+        from comanip.interrupts import exit_code_of
+
+        return exit_code_of(signum)
+    return EXIT_DIVERGED
 
 
 def _build(sc: Any, label: str) -> Any:
@@ -187,11 +212,17 @@ def _build(sc: Any, label: str) -> Any:
 
 
 def _run_one(ctx: _Context, sc: Any, label: str) -> SimResult:
+    from comanip.interrupts import stop_on_signals
     from comanip.scenario.run import run_scenario
+    from comanip.sim import StopRequest
 
     built = _build(sc, label)
     meta = {"command": ["comanip", *ctx.argv], "source": label}
-    return run_scenario(built, progress=ctx.progress(), progress_file=ctx.err, meta=meta)
+    # Ctrl-C / SIGTERM stop the loop at a control step; the data recorded so far are kept.
+    with stop_on_signals(StopRequest()) as stop:
+        return run_scenario(
+            built, stop=stop, progress=ctx.progress(), progress_file=ctx.err, meta=meta
+        )
 
 
 def _report_failure(ctx: _Context, result: SimResult, where: Path | None) -> None:
@@ -217,7 +248,10 @@ def _cmd_run(ctx: _Context) -> int:
     out = Path(a.out) if a.out else Path("results") / sc.scenario.name
     save_result(result, out)
     n_fig = 0
-    if not a.no_plots:
+    interrupted = _interrupt_signal(result) is not None
+    if interrupted:
+        ctx.note(f"figures skipped; draw them with: comanip plot {out}")
+    elif not a.no_plots:
         from comanip.plots import plot_result
 
         n_fig = len(plot_result(result, out, formats))
@@ -321,7 +355,7 @@ def _cmd_compare(ctx: _Context) -> int:
                 plot_result(result, out / n, formats)
         if not result.success:
             _report_failure(ctx, result, out / n if out is not None else None)
-        if _exit_code(result) == EXIT_INTERRUPTED:
+        if _interrupt_signal(result) is not None:
             break
     print(format_metric_table(rows), file=ctx.out)
     events = format_event_table(rows)
@@ -333,14 +367,15 @@ def _cmd_compare(ctx: _Context) -> int:
         (fig_dir / "compare.json").write_text(
             json.dumps({n: m for n, m in rows}, indent=2, default=str) + "\n", encoding="utf-8"
         )
-    if not a.no_plots:
+    codes = [_exit_code(r) for r in results.values()]
+    interrupted = [c for c in codes if c > 128]
+    if not a.no_plots and not interrupted:
         from comanip.plots import plot_comparison
 
         paths = plot_comparison(results, fig_dir, formats)
         print(f"wrote {', '.join(str(p) for p in paths)}", file=ctx.out)
-    codes = [_exit_code(r) for r in results.values()]
-    if EXIT_INTERRUPTED in codes:
-        return EXIT_INTERRUPTED
+    if interrupted:
+        return interrupted[0]
     return EXIT_DIVERGED if EXIT_DIVERGED in codes else EXIT_OK
 
 
@@ -371,15 +406,21 @@ def main(
     except SystemExit as exc:  # --help (0) or a usage error (2)
         return int(exc.code) if isinstance(exc.code, int) else EXIT_CONFIG
     ctx = _Context(args, args_list, out, err)
+    from comanip.interrupts import Interrupted, exit_code_of, raise_on_sigterm
+
     try:
-        return _COMMANDS[args.command](ctx)
+        with raise_on_sigterm():
+            return _COMMANDS[args.command](ctx)
     except ComanipError as exc:
         if ctx.debug:
             traceback.print_exc(file=err)
         print(f"comanip: error: {_one_line(str(exc))}", file=err)
         return EXIT_CONFIG
+    except Interrupted as exc:
+        print(f"comanip: interrupted by {exc}", file=err)
+        return exit_code_of(exc.signum)
     except KeyboardInterrupt:
-        print("comanip: interrupted", file=err)
+        print("comanip: interrupted by SIGINT", file=err)
         return EXIT_INTERRUPTED
     except Exception as exc:
         if ctx.debug:
