@@ -45,10 +45,15 @@ def _canonical(value: Any) -> str:
     return json.dumps(value, indent=1, sort_keys=False, allow_nan=True) + "\n"
 
 
+def _sorted(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, allow_nan=True)
+
+
 @pytest.mark.parametrize("name", sorted(builtin_scenarios()))
 def test_builtin_scenario_resolves_to_its_snapshot(name: str) -> None:
-    expected = (SNAPSHOTS / f"{name}.json").read_text(encoding="utf-8")
-    assert _canonical(_resolved(name)) == expected
+    # Key order within a table is not behaviour; values and their types (1.0 vs 1) are.
+    expected = json.loads((SNAPSHOTS / f"{name}.json").read_text(encoding="utf-8"))
+    assert _sorted(_resolved(name)) == _sorted(expected)
 
 
 def test_every_builtin_scenario_has_a_snapshot() -> None:

@@ -6,10 +6,23 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import Annotated, Any
 
 import numpy as np
+import pydantic
 import pytest
 
+from comanip.config.kinds import (
+    Choice,
+    Inertia,
+    Integer,
+    Kind,
+    Real,
+    Section,
+    Text,
+    Vector,
+    config_error,
+)
 from comanip.errors import ConfigError
 from comanip.payload import grasp_poses
 from comanip.robots import grasp_pose, li_ge_wang_2008, task_jacobian
@@ -26,7 +39,6 @@ from comanip.scenario import (
     with_controller,
 )
 from comanip.scenario.build import build_robot
-from comanip.scenario.schema import Array, Inertia, Integer, Number, String
 from comanip.trajectories import PiecewiseQuintic
 
 DATA = Path(__file__).parent / "data"
@@ -312,36 +324,50 @@ def test_missing_scenario_source() -> None:
 
 
 # --------------------------------------------------------------------------- schema kinds
+def _refusal(kind: Kind, value: object) -> str:
+    """The one-line message for ``x = value`` in a table whose ``x`` has ``kind``."""
+    model = pydantic.create_model("M", __base__=Section, x=(Annotated[Any, kind], ...))
+    with pytest.raises(pydantic.ValidationError) as info:
+        model.model_validate({"x": value})
+    return str(config_error(info.value, {"x": value}, model))
+
+
 @pytest.mark.parametrize(
     ("kind", "value", "message"),
     [
-        (Number(gt=0.0), 0, "x: expected a finite number > 0, got 0"),
-        (Number(), True, "x: expected a finite number, got true"),
-        (Number(), "1", 'x: expected a finite number, got "1"'),
-        (Number(), math.nan, "x: expected a finite number, got nan"),
-        (Number(ge=0.0, le=1.0), 1.5, "x: expected a finite number >= 0 and <= 1, got 1.5"),
+        (Real(gt=0.0), 0, "x: expected a finite number > 0, got 0"),
+        (Real(), True, "x: expected a finite number, got true"),
+        (Real(), "1", 'x: expected a finite number, got "1"'),
+        (Real(), math.nan, "x: expected a finite number, got nan"),
+        (Real(ge=0.0, le=1.0), 1.5, "x: expected a finite number >= 0 and <= 1, got 1.5"),
+        (Real(ge=1e-6, le=1e5), 1e308, "x: expected a finite number >= 1e-6 and <= 100000, got"),
+        (Real(gt=0.0, le=1e9, infinite_ok=True), -math.inf, "x: expected a finite number > 0"),
+        (Real(), 10**400, "x: expected a finite number, got 1000"),
         (Integer(ge=1), 1.0, "x: expected an integer >= 1, got 1.0"),
         (Integer(ge=1), 0, "x: expected an integer >= 1, got 0"),
-        (String(("a", "b")), "c", 'x: unknown value "c" (allowed: a, b)'),
-        (String(), "", 'x: expected a non-empty string, got ""'),
-        (Array(Number(), length=3), [1, 2], "x: expected an array of 3 finite numbers, got 2"),
-        (Array(Number(), length=2), [1, "a"], 'x[1]: expected a finite number, got "a"'),
-        (Inertia(), [[1, 0.1, 0], [0, 1, 0], [0, 0, 1]], "x[1][0]: the inertia tensor must be"),
-        (Inertia(), [1, 0, 1], "x[1]: expected a finite number > 0, got 0"),
+        (Integer(ge=1), True, "x: expected an integer >= 1, got true"),
+        (Choice(("a", "b")), "c", 'x: unknown value "c" (allowed: a, b)'),
+        (Text(), "", 'x: expected a non-empty string of at most 1000 characters, got ""'),
+        (Vector(Real(), length=3), [1, 2], "x: expected an array of 3 finite numbers, got 2"),
+        (Vector(Real(), length=2), [1, "a"], 'x[1]: expected a finite number, got "a"'),
+        (Inertia(1e5), [[1, 0.1, 0], [0, 1, 0], [0, 0, 1]], "x[1][0]: the inertia tensor must be"),
+        (Inertia(1e5), [1, 0, 1], "x[1]: expected a finite number > 0 and <= 100000, got 0"),
+        (Inertia(1e5), [1, 1e308, 1], "x[1]: expected a finite number > 0 and <= 100000, got"),
     ],
 )
-def test_kinds_refuse_with_path_value_and_allowed(
-    kind: object, value: object, message: str
-) -> None:
-    with pytest.raises(ConfigError) as info:
-        kind.parse(value, "x")  # type: ignore[attr-defined]
-    assert str(info.value).startswith(message), str(info.value)
+def test_kinds_refuse_with_path_value_and_allowed(kind: Kind, value: object, message: str) -> None:
+    text = _refusal(kind, value)
+    assert text.startswith(message), text
+    assert "\n" not in text
 
 
-def test_inertia_accepts_diagonal_and_full() -> None:
-    assert Inertia().parse([1, 2, 3], "x") == ((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0))
+def test_kinds_store_floats_and_tuples() -> None:
+    assert Inertia(1e5).check([1, 2, 3]) == ((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0))
     full = [[2.0, 0.1, 0.0], [0.1, 2.0, 0.0], [0.0, 0.0, 3.0]]
-    assert Inertia().parse(full, "x") == tuple(tuple(r) for r in full)
+    assert Inertia(1e5).check(full) == tuple(tuple(r) for r in full)
+    stored = Vector(Real()).check([1, 2.5])
+    assert stored == (1.0, 2.5) and all(type(x) is float for x in stored)
+    assert Real(gt=0.0, infinite_ok=True).check(math.inf) == math.inf
 
 
 # --------------------------------------------------------------------------- docs
@@ -353,11 +379,11 @@ def test_format_reference_in_docs_matches_the_schema() -> None:
     # The section tables are exact; controller tables only need every option named (their
     # defaults belong to comanip.control).
     assert schema_reference(controllers=False).strip() in generated
-    from comanip.scenario import controller_names, controller_option_kinds
+    from comanip.scenario import controller_names, controller_option_defaults
 
     for name in controller_names():
         assert f'`[controller] name = "{name}"`' in generated
-        for key in controller_option_kinds(name):
+        for key in controller_option_defaults(name):
             assert f"| `{key}` |" in generated
 
 
@@ -401,6 +427,14 @@ def test_piecewise_quintic_refuses_bad_times() -> None:
 
 def test_the_papers_printed_sign_of_gamma_is_refused_by_the_controller() -> None:
     """The paper prints -Γ s; with s = V_r - V that destabilises (DESIGN §5), and the controller
-    accepts only Γ >= 0: the scenario is refused before the run, naming the key."""
-    with pytest.raises(ConfigError, match=r"^controller\.Gamma: "):
-        build(load_scenario(DATA / "good_minimal.toml", ["controller.Gamma=-200"]))
+    accepts only Γ >= 0: the scenario is refused when it is read, naming the key and the range;
+    the registry refuses it too when a controller is built from a plain table."""
+    with pytest.raises(ConfigError, match=r"good_minimal.toml: controller\.Gamma: expected .*>= 0"):
+        load_scenario(DATA / "good_minimal.toml", ["controller.Gamma=-200"])
+    built = build(load_scenario(DATA / "good_minimal.toml"))
+    from comanip import control
+
+    with pytest.raises(ConfigError, match=r"^controller\.Gamma: expected .*>= 0.*got -200"):
+        control.make_controller(
+            "paper", built.robots, built.payload, built.trajectory, {"Gamma": -200}
+        )

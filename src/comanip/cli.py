@@ -149,6 +149,11 @@ def _parser() -> _Parser:
     )
     cmp_.add_argument("--no-plots", action="store_true", help="no overlay figure")
     cmp_.add_argument("--formats", **_FORMATS)
+
+    schema = sub.add_parser(
+        "schema", parents=[common], help="print the JSON Schema of scenario files (for editors)"
+    )
+    schema.add_argument("--out", metavar="FILE", help="write it to FILE instead")
     return parser
 
 
@@ -344,12 +349,28 @@ def _cmd_compare(ctx: _Context) -> int:
     return EXIT_DIVERGED if EXIT_DIVERGED in codes else EXIT_OK
 
 
+def _cmd_schema(ctx: _Context) -> int:
+    from comanip.scenario.model import scenario_json_schema
+
+    text = json.dumps(scenario_json_schema(), indent=2, ensure_ascii=False) + "\n"
+    if ctx.args.out is None:
+        ctx.out.write(text)
+        return EXIT_OK
+    try:
+        Path(ctx.args.out).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"--out {ctx.args.out}: cannot write: {exc.strerror or exc}") from exc
+    print(f"wrote {ctx.args.out}", file=ctx.out)
+    return EXIT_OK
+
+
 _COMMANDS = {
     "run": _cmd_run,
     "list": _cmd_list,
     "validate": _cmd_validate,
     "plot": _cmd_plot,
     "compare": _cmd_compare,
+    "schema": _cmd_schema,
 }
 
 

@@ -58,7 +58,16 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
+from comanip.config.controllers import (
+    CONTROLLER_OPTION_MODELS,
+    ControllerOptions,
+    PDOptions,
+    VDCOptions,
+    ZhuOptions,
+)
+from comanip.config.kinds import config_error
 from comanip.control.base import (
     BodyEstimate,
     Controller,
@@ -70,7 +79,6 @@ from comanip.control.vdc import PaperVDC, VDCSettings, ZhuSettings, ZhuVDC
 from comanip.errors import ConfigError
 from comanip.payload import Payload
 from comanip.robots.description import MobileManipulator
-from comanip.spatial import GRAVITY
 from comanip.trajectories import Trajectory
 
 __all__ = [
@@ -91,37 +99,33 @@ ControllerFactory = Callable[
     Controller,
 ]
 
-_VDC_TABLE: dict[str, Any] = {
-    "period": 1e-3,
-    "lam": 180.0,
-    "Gamma": [200.0, 200.0, 200.0, 200.0],
-    "max_condition": 1e8,
-    "gravity": GRAVITY,
-    "feedback_sign": 1.0,
-    "internal_force_gain": 0.0,
-}
+_DEFAULT_PERIOD = 1e-3
+"""Controller period when the table gives none, s (a scenario always gives its own)."""
+
+
+def _table(model: type[ControllerOptions]) -> dict[str, Any]:
+    """``period`` and the options model's defaults as plain TOML-compatible values (optional
+    options, default None, left out)."""
+    out: dict[str, Any] = {"period": _DEFAULT_PERIOD}
+    for key, value in _defaults(model).items():
+        if value is not None:
+            out[key] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def _defaults(model: type[ControllerOptions]) -> dict[str, Any]:
+    return {
+        k: info.get_default(call_default_factory=True)
+        for k, info in model.model_fields.items()
+        if k != "name"
+    }
+
 
 CONTROLLER_OPTIONS: dict[str, dict[str, Any]] = {
-    "paper": dict(_VDC_TABLE),
-    "fixed": dict(_VDC_TABLE),
-    "oracle": dict(_VDC_TABLE),
-    "zhu": {
-        "period": 1e-3,
-        "lam": 180.0,
-        "K_object": [200.0] * 6,
-        "K_body": [200.0] * 6,
-        "joint_damping": 50.0,
-        "max_condition": 1e8,
-        "gravity": GRAVITY,
-    },
-    "pd": {
-        "period": 1e-3,
-        "Kp": [5e4, 5e4, 5e4, 5e4],
-        "Kd": [600.0, 600.0, 600.0, 600.0],
-        "gravity": GRAVITY,
-    },
+    name: _table(model) for name, model in CONTROLLER_OPTION_MODELS.items()
 }
-"""Scenario-table keys of every controller and their defaults (TOML-compatible values)."""
+"""Scenario-table keys of every controller and their defaults (TOML-compatible values), from
+the options models of :mod:`comanip.config.controllers` (plus ``period``)."""
 
 CONTROLLER_DEFAULTS = CONTROLLER_OPTIONS
 """Alias of :data:`CONTROLLER_OPTIONS`."""
@@ -166,6 +170,29 @@ def _merged(name: str, options: Mapping[str, Any]) -> dict[str, Any]:
     return {**allowed, **options}
 
 
+def _plain(value: Any) -> Any:
+    """Arrays and numpy scalars as the plain lists and numbers a scenario table holds."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _typed(name: str, opts: Mapping[str, Any]) -> ControllerOptions:
+    """The table's options validated by the controller's options model (types, ranges and the
+    shapes that need no robots); a refusal names ``controller.<key>``."""
+    model = CONTROLLER_OPTION_MODELS[name]
+    raw = {"name": name, **{k: _plain(v) for k, v in opts.items() if k in model.model_fields}}
+    raw = {k: v for k, v in raw.items() if v is not None}
+    try:
+        return model.model_validate(raw)
+    except ValidationError as exc:
+        raise config_error(exc, raw, model, "controller") from None
+
+
 def _number(opts: Mapping[str, Any], key: str, name: str) -> float:
     value = opts[key]
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
@@ -173,21 +200,10 @@ def _number(opts: Mapping[str, Any], key: str, name: str) -> float:
     return float(value)
 
 
-def _array(value: Any, key: str, name: str) -> FloatArray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(
-            f"controller {name!r}: option {key!r} must be numeric, got {value!r}"
-        ) from exc
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"controller {name!r}: option {key!r} must be finite, got {value!r}")
-    return arr
-
-
-def _per_robot(value: Any, key: str, name: str, sizes: Sequence[int]) -> tuple[FloatArray, ...]:
-    """A number, one vector for every robot, or one vector per robot."""
-    arr = _array(value, key, name)
+def _per_robot(value: Any, key: str, sizes: Sequence[int]) -> tuple[FloatArray, ...]:
+    """A number, one vector for every robot, or one vector per robot (the options model
+    checked the values; this checks the lengths the robots fix)."""
+    arr = np.array(value, dtype=float)
     N = len(sizes)
     if arr.ndim == 0:
         return tuple(np.full(n, float(arr)) for n in sizes)
@@ -196,26 +212,30 @@ def _per_robot(value: Any, key: str, name: str, sizes: Sequence[int]) -> tuple[F
     if arr.ndim == 2 and arr.shape[0] == N and all(arr.shape[1] == n for n in sizes):
         return tuple(row.copy() for row in arr)
     raise ConfigError(
-        f"controller {name!r}: option {key!r} must be a number, a list of {sizes[0]} values or "
-        f"{N} such lists (one per robot), got shape {arr.shape}"
+        f"controller.{key}: expected a number, a list of {sizes[0]} values or {N} such lists "
+        f"(one per robot), got shape {arr.shape}"
     )
 
 
-def _vector(value: Any, key: str, name: str, size: int) -> FloatArray:
-    arr = _array(value, key, name)
+def _vector(value: Any, key: str, size: int) -> FloatArray:
+    arr = np.array(value, dtype=float)
     if arr.ndim == 0:
         return np.full(size, float(arr))
     if arr.shape == (size,):
         return arr
     raise ConfigError(
-        f"controller {name!r}: option {key!r} must be a number or {size} values, got shape "
-        f"{arr.shape}"
+        f"controller.{key}: expected a number or {size} values, got shape {arr.shape}"
     )
 
 
-def _optional(opts: Mapping[str, Any], key: str, name: str) -> FloatArray | None:
-    value = opts[key]
-    return None if value is None else _array(value, key, name)
+def _optional(value: Any, key: str, shape: tuple[int, ...]) -> FloatArray | None:
+    """An optional array of a fixed shape (load weights: N; internal wrenches: N × k)."""
+    if value is None:
+        return None
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape:
+        raise ConfigError(f"controller.{key}: expected shape {shape}, got shape {arr.shape}")
+    return arr
 
 
 def _truth(
@@ -273,21 +293,23 @@ def _vdc_settings(
     truth: TruthEstimates | None,
 ) -> VDCSettings:
     opts = _merged(name, options)
+    typed = _typed(name, opts)
+    assert isinstance(typed, VDCOptions)
     obj, bodies = _estimates(opts, name, truth, robots, payload)
-    k = payload.task_dim
+    k, N = payload.task_dim, len(robots)
     return VDCSettings(
         period=_number(opts, "period", name),
-        lam=_number(opts, "lam", name),
-        Gamma=_per_robot(opts["Gamma"], "Gamma", name, [k] * len(robots)),
+        lam=typed.lam,
+        Gamma=_per_robot(typed.Gamma, "Gamma", [k] * N),
         object_estimate=obj,
         body_estimates=bodies,
-        load_weights=_optional(opts, "load_weights", name),
-        f_int=_optional(opts, "f_int", name),
+        load_weights=_optional(typed.load_weights, "load_weights", (N,)),
+        f_int=_optional(typed.f_int, "f_int", (N, k)),
         adapt=True,
-        max_condition=_number(opts, "max_condition", name),
-        gravity=_number(opts, "gravity", name),
-        feedback_sign=_number(opts, "feedback_sign", name),
-        internal_force_gain=_number(opts, "internal_force_gain", name),
+        max_condition=typed.max_condition,
+        gravity=typed.gravity,
+        feedback_sign=typed.feedback_sign,
+        internal_force_gain=typed.internal_force_gain,
     )
 
 
@@ -340,23 +362,24 @@ def _zhu(
     """``zhu``: :class:`ZhuVDC` (keys: module docstring)."""
     name = "zhu"
     opts = _merged(name, options)
+    typed = _typed(name, opts)
+    assert isinstance(typed, ZhuOptions)
     obj, bodies = _estimates(opts, name, truth, robots, payload)
-    K_body = _vector(opts["K_body"], "K_body", name, 6)
+    K_body = _vector(typed.K_body, "K_body", 6)
+    N, k = len(robots), payload.task_dim
     settings = ZhuSettings(
         period=_number(opts, "period", name),
-        lam=_number(opts, "lam", name),
+        lam=typed.lam,
         object_estimate=obj,
         body_estimates=bodies,
-        K_object=_vector(opts["K_object"], "K_object", name, 6),
+        K_object=_vector(typed.K_object, "K_object", 6),
         K_bodies=tuple(np.tile(K_body, (r.n_bodies, 1)) for r in robots),
-        joint_damping=_per_robot(
-            opts["joint_damping"], "joint_damping", name, [r.n_dof for r in robots]
-        ),
-        load_weights=_optional(opts, "load_weights", name),
-        f_int=_optional(opts, "f_int", name),
+        joint_damping=_per_robot(typed.joint_damping, "joint_damping", [r.n_dof for r in robots]),
+        load_weights=_optional(typed.load_weights, "load_weights", (N,)),
+        f_int=_optional(typed.f_int, "f_int", (N, k)),
         adapt=True,
-        max_condition=_number(opts, "max_condition", name),
-        gravity=_number(opts, "gravity", name),
+        max_condition=typed.max_condition,
+        gravity=typed.gravity,
     )
     return ZhuVDC(robots, payload, trajectory, settings)
 
@@ -371,16 +394,18 @@ def _pd(
     """``pd``: :class:`GraspPD` (keys: module docstring)."""
     name = "pd"
     opts = _merged(name, options)
+    typed = _typed(name, opts)
+    assert isinstance(typed, PDOptions)
     obj, bodies = _estimates(opts, name, truth, robots, payload)
     k = payload.task_dim
     settings = PDSettings(
         period=_number(opts, "period", name),
-        Kp=_vector(opts["Kp"], "Kp", name, k),
-        Kd=_vector(opts["Kd"], "Kd", name, k),
+        Kp=_vector(typed.Kp, "Kp", k),
+        Kd=_vector(typed.Kd, "Kd", k),
         object_theta=obj.theta0,
         body_thetas=tuple(np.array([e.theta0 for e in robot]) for robot in bodies),
-        load_weights=_optional(opts, "load_weights", name),
-        gravity=_number(opts, "gravity", name),
+        load_weights=_optional(typed.load_weights, "load_weights", (len(robots),)),
+        gravity=typed.gravity,
     )
     return GraspPD(robots, payload, trajectory, settings)
 

@@ -34,8 +34,9 @@ from comanip.scenario.model import (
     INTEGRATORS,
     Scenario,
     controller_names,
-    controller_option_kinds,
+    controller_option_defaults,
     parse_scenario,
+    scenario_json_schema,
     scenario_to_dict,
 )
 from comanip.scenario.schema import show
@@ -49,11 +50,12 @@ __all__ = [
     "build",
     "builtin_scenarios",
     "controller_names",
-    "controller_option_kinds",
+    "controller_option_defaults",
     "load_scenario",
     "parse_override",
     "parse_scenario",
     "read_raw",
+    "scenario_json_schema",
     "scenario_to_dict",
     "schema_reference",
     "with_controller",
@@ -243,8 +245,8 @@ def with_controller(sc: Scenario, name: str) -> tuple[Scenario, list[str]]:
         raise ConfigError(
             f"--controller: unknown value {show(name)} (allowed: {', '.join(controller_names())})"
         )
-    accepted = controller_option_kinds(name)
-    old_defaults = {k: d for k, (_, d) in controller_option_kinds(sc.controller.name).items()}
+    accepted = controller_option_defaults(name)
+    old_defaults = controller_option_defaults(sc.controller.name)
     # Only the options the scenario set away from the old controller's defaults carry over: a
     # resolved default of one controller (e.g. adapt = true) must not override another's.
     changed = {
@@ -270,33 +272,18 @@ def _same(a: Any, b: Any) -> bool:
 
 def schema_reference(controllers: bool = True) -> str:
     """The key reference of the scenario format, as Markdown tables (one per section), generated
-    from the schema itself (``docs/scenario_format.md`` includes it); with ``controllers`` also
-    every controller's options and defaults (from ``comanip.control``)."""
+    from the models themselves (``docs/scenario_format.md`` includes it); with ``controllers``
+    also every controller's options model."""
+    from comanip.config.controllers import CONTROLLER_OPTION_MODELS
+    from comanip.config.kinds import field_docs
     from comanip.scenario import model
-    from comanip.scenario.schema import field_docs
 
-    sections: list[tuple[str, type[Any]]] = [
-        ("[scenario]", model.RunSpec),
-        ("[[robots]]", model.RobotSpec),
-        ("robots[i].description", model.DescriptionSpec),
-        ("robots[i].description.platform", model.PlatformSpec),
-        ("robots[i].description.joints[j]", model.JointSpec),
-        ("robots[i].description.links[j]", model.LinkSpec),
-        ("transforms (mount, tip, joints[j].origin)", model.TransformSpec),
-        ("[payload]", model.PayloadSpec),
-        ("[[payload.grasps]]", model.GraspSpec),
-        ("payload.layout", model.GraspLayoutSpec),
-        ('[trajectory] kind = "quintic_sinusoid"', model.QuinticSinusoidSpec),
-        ('[trajectory] kind = "piecewise_quintic"', model.PiecewiseQuinticSpec),
-        ('[trajectory] kind = "hold"', model.HoldSpec),
-        ("[estimates]", model.EstimatesSpec),
-        ("[noise]", model.NoiseSpec),
-        ("[plant]", model.PlantSpec),
-        ("[guards]", model.GuardsSpec),
-        ('[[events]] kind = "release"', model.ReleaseEventSpec),
-        ('[[events]] kind = "attach"', model.AttachEventSpec),
-        ('[[events]] kind = "payload_change"', model.PayloadChangeEventSpec),
-    ]
+    sections: list[tuple[str, Any]] = list(model._reference_sections())
+    if controllers:
+        sections += [
+            (f'[controller] name = "{name}"', CONTROLLER_OPTION_MODELS[name])
+            for name in controller_names()
+        ]
     out: list[str] = []
     for title, cls in sections:
         out += [f"#### `{title}`", "", "| key | allowed | default | meaning |", "|---|---|---|---|"]
@@ -304,16 +291,5 @@ def schema_reference(controllers: bool = True) -> str:
             plain = default in ("required", "optional")
             cells = [f"`{key}`", allowed, default if plain else f"`{default}`"]
             out.append("| " + " | ".join(c.replace("|", "\\|") for c in [*cells, doc]) + " |")
-        out.append("")
-    for name in controller_names() if controllers else []:
-        out += [
-            f'#### `[controller] name = "{name}"`',
-            "",
-            "| key | default |",
-            "|---|---|",
-        ]
-        for key, (_, default) in controller_option_kinds(name).items():
-            shown = "optional" if default is None else f"`{show(default)}`"
-            out.append(f"| `{key}` | {shown} |")
         out.append("")
     return "\n".join(out)

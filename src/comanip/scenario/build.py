@@ -14,7 +14,6 @@ path of the scenario value that caused it.
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections.abc import Callable
 from typing import Any
 
@@ -205,8 +204,8 @@ class BuiltScenario:
         Raises
         ------
         ConfigError
-            If the controller refuses an option (e.g. a gain of the wrong shape); the message
-            starts with ``controller.<key>`` when the option can be told.
+            If the controller refuses an option (e.g. a gain of the wrong shape for the
+            robots); the message starts with ``controller.<key>``.
         """
         from comanip import control
 
@@ -216,19 +215,11 @@ class BuiltScenario:
                 self.robots, self.payload, self.trajectory, self.controller_options, self.truth
             )
         except ConfigError as exc:
-            raise ConfigError(f"{self._option_path(str(exc))}: {exc}") from exc
-
-    def _option_path(self, message: str) -> str:
-        """``controller.<key>`` for the option a controller's message is about, if it can be
-        told ("option 'Gamma' ..." or "Gamma[0] must ..."), else ``controller``."""
-        options = self.scenario.controller.options
-        m = re.search(r"option '([A-Za-z_][A-Za-z0-9_]*)'", message)
-        if m and m.group(1) in options:
-            return f"controller.{m.group(1)}"
-        for key in options:
-            if re.match(rf"{re.escape(key)}\b", message):
-                return f"controller.{key}"
-        return "controller"
+            # The registry's refusals of an option already start with controller.<key>.
+            message = str(exc)
+            if message.startswith("controller"):
+                raise
+            raise ConfigError(f"controller: {message}") from exc
 
 
 def _controller_options(sc: Scenario, estimates: Any) -> dict[str, Any]:

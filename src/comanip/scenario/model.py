@@ -1,48 +1,57 @@
-"""The scenario schema: one frozen dataclass per TOML section (see ``docs/scenario_format.md``).
+"""The scenario schema: one frozen pydantic model per TOML section (``docs/scenario_format.md``).
 
-Every field declares what it accepts, its default and a one-line doc (:func:`~.schema.spec`), so
-the loader, the error messages and the format reference come from the same place. Parsed
-scenarios are *resolved*: derived defaults (the plant step, the trajectory's start, the noise seed,
-robot names, the preset's parameters, the controller's gains) are filled in, and
+Every field declares what it accepts (a strict kind of :mod:`comanip.config.kinds` with a
+physically meaningful range), its default and a one-line doc, so the loader, the error messages,
+the format reference and the JSON Schema (:func:`scenario_json_schema`) come from the same place.
+Trajectory kinds, events and the controller are discriminated unions (on ``kind``, ``kind`` and
+``name``); every controller has its own options model (:mod:`comanip.config.controllers`).
+
+Parsed scenarios are *resolved*: derived defaults (the plant step, the trajectory's start, the
+noise seed, robot names, the preset's parameters, the controller's gains) are filled in, and
 :func:`scenario_to_dict` gives a plain dict that parses back to an equal :class:`Scenario`.
-"""
 
-# spec() is a dataclasses.field() factory (with metadata) that ruff does not recognise as one.
+Ranges (each field's doc gives its own): lengths, positions and poses within ±1e3 m (angles
+±1e3 rad); masses 1e-6 to 1e5 kg; inertias up to 1e5 kg·m²; durations up to 1e6 s; the control
+period 1e-6 to 1 s; gains within [0, 1e9]; at most 1e8 control steps and 1e9 plant steps.
+"""
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import math
 from collections.abc import Mapping
-from typing import Any, Self
+from typing import Annotated, Any, Literal
 
-import numpy as np
+from pydantic import Field, TypeAdapter, ValidationError, model_validator
 
-from comanip.robots.presets import PRESETS
-from comanip.scenario.schema import (
-    Array,
+from comanip.config.controllers import (
+    CONTROLLER_OPTION_MODELS,
+    RESERVED_CONTROLLER_KEYS,
+    ControllerOptions,
+    ControllerSpec,
+)
+from comanip.config.kinds import (
     Boolean,
+    Choice,
     Inertia,
     Integer,
     Kind,
-    Number,
-    Numeric,
-    RawTable,
-    String,
-    Table,
-    TableArray,
-    Tagged,
-    dump_table,
-    fail,
-    join_path,
-    parse_table,
+    Real,
+    Section,
+    Text,
+    Vector,
+    config_error,
+    refuse,
     show,
-    spec,
 )
+from comanip.errors import ConfigError
+from comanip.robots.presets import PRESETS
 
 __all__ = [
+    "EVENT_SPECS",
     "INTEGRATORS",
+    "MAX_CONTROL_STEPS",
+    "MAX_PLANT_STEPS",
     "RESERVED_CONTROLLER_KEYS",
     "AttachEventSpec",
     "ControllerSpec",
@@ -68,64 +77,117 @@ __all__ = [
     "Scenario",
     "TrajectorySpec",
     "TransformSpec",
-    "controller_option_kinds",
+    "controller_names",
+    "controller_option_defaults",
+    "controller_options_model",
     "parse_scenario",
+    "scenario_json_schema",
     "scenario_to_dict",
 ]
 
 INTEGRATORS = ("rk4", "semi_implicit_euler")
 """Plant integrators accepted by ``scenario.integrator`` (the plant's ``step`` methods)."""
 
-_AXES = ("x", "y", "z", "beta")
+# Physically meaningful ranges: a value outside cannot be simulated (or is a typo by orders of
+# magnitude), and is refused when the file is read rather than at step 0.
+LENGTH = 1e3
+"""Largest |position| or length, m; also the largest |angle|, rad (poses mix both)."""
+MASS_MIN, MASS_MAX = 1e-6, 1e5
+"""Mass range, kg: a milligram to a hundred tonnes."""
+INERTIA_MAX = 1e5
+"""Largest inertia tensor entry, kg·m²."""
+DURATION_MAX = 1e6
+"""Longest run, trajectory or delay, s (eleven days)."""
+TORQUE_MAX = 1e9
+"""Largest finite torque limit, N·m (inf: none, where allowed)."""
+MAX_CONTROL_STEPS = 10**8
+"""Most control steps in a run (duration / control_period)."""
+MAX_PLANT_STEPS = 10**9
+"""Most plant steps in a run (control steps × substeps)."""
 
-VEC3 = Array(Number(), length=3)
+_POSITION = Real(ge=-LENGTH, le=LENGTH)
+_ANGLE = Real(ge=-LENGTH, le=LENGTH)
+_LENGTH = Real(gt=0.0, le=LENGTH)
+_MASS = Real(ge=MASS_MIN, le=MASS_MAX)
+_VEC3 = Vector(_POSITION, length=3)
+_POSE = Vector(_POSITION, min_length=1, max_length=12)
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
+def _doc(text: str) -> Any:
+    return Field(description=text)
+
+
 # --------------------------------------------------------------------------- [scenario]
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class RunSpec:
+class RunSpec(Section):
     """``[scenario]``: name, timing and integration of the run."""
 
-    name: str = spec(String(), "scenario name (used for the default output directory)", "scenario")
-    description: str = spec(String(nonempty=False), "one line shown by `comanip list`", "")
-    duration: float = spec(Number(gt=0.0), "run length, s")
-    control_period: float = spec(
-        Number(gt=0.0), "controller period, s (zero-order hold between control steps)", 1e-3
-    )
-    plant_step: float | None = spec(
-        Number(gt=0.0),
-        "plant integration step, s; must divide control_period (default: control_period)",
-        None,
-    )
-    integrator: str = spec(String(INTEGRATORS), "plant integrator", "rk4")
-    seed: int = spec(Integer(ge=0), "random seed (measurement noise unless noise.seed is set)", 0)
-    record_every: int = spec(
-        Integer(ge=1), "record every n-th control step (1: every step; the last step always)", 1
-    )
-    record_power_flows: bool = spec(
+    name: Annotated[
+        str, Text(max_length=200), _doc("scenario name (used for the default output directory)")
+    ] = "scenario"
+    description: Annotated[str, Text(nonempty=False), _doc("one line shown by `comanip list`")] = ""
+    duration: Annotated[float, Real(gt=0.0, le=DURATION_MAX), _doc("run length, s (<= 1e6)")]
+    control_period: Annotated[
+        float,
+        Real(ge=1e-6, le=1.0),
+        _doc("controller period, s, 1e-6 to 1 (zero-order hold between control steps)"),
+    ] = 1e-3
+    plant_step: Annotated[
+        float | None,
+        Real(ge=1e-9, le=1.0),
+        _doc("plant integration step, s; must divide control_period (default: control_period)"),
+    ] = None
+    integrator: Annotated[str, Choice(INTEGRATORS), _doc("plant integrator")] = "rk4"
+    seed: Annotated[
+        int,
+        Integer(ge=0, le=10**18),
+        _doc("random seed (measurement noise unless noise.seed is set)"),
+    ] = 0
+    record_every: Annotated[
+        int,
+        Integer(ge=1, le=MAX_CONTROL_STEPS),
+        _doc("record every n-th control step (1: every step; the last step always)"),
+    ] = 1
+    record_power_flows: Annotated[
+        bool,
         Boolean(),
-        "record the controller's virtual power flows (costs about one more controller step "
-        "per recorded step)",
-        False,
-    )
+        _doc(
+            "record the controller's virtual power flows (costs about one more controller step "
+            "per recorded step)"
+        ),
+    ] = False
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _timing_is_consistent(self) -> RunSpec:
         h = self.control_period if self.plant_step is None else self.plant_step
         n = self.control_period / h
         if h > self.control_period * (1.0 + 1e-12) or abs(n - round(n)) > 1e-9 * n:
-            raise fail(
-                join_path(path, "plant_step"),
+            raise refuse(
+                "plant_step",
                 f"must divide control_period = {self.control_period:g} s into an integer number "
                 f"of steps, got {h:g} s (ratio {n:.6g})",
             )
         if self.duration < self.control_period:
-            raise fail(
-                join_path(path, "duration"),
+            raise refuse(
+                "duration",
                 f"must be at least one control period ({self.control_period:g} s), "
                 f"got {self.duration:g}",
             )
-        return dataclasses.replace(self, plant_step=h)
+        if self.n_steps > MAX_CONTROL_STEPS:
+            raise refuse(
+                "duration",
+                f"{self.duration:g} s at control_period {self.control_period:g} s is "
+                f"{self.n_steps:.3g} control steps, more than the {MAX_CONTROL_STEPS:.0e} allowed "
+                "(shorten the run or lengthen control_period)",
+            )
+        if self.n_steps * self.substeps > MAX_PLANT_STEPS:
+            raise refuse(
+                "plant_step",
+                f"{self.n_steps} control steps of {self.substeps} plant steps each is "
+                f"{self.n_steps * self.substeps:.3g} plant steps, more than the "
+                f"{MAX_PLANT_STEPS:.0e} allowed (lengthen plant_step or shorten the run)",
+            )
+        return self
 
     @property
     def substeps(self) -> int:
@@ -140,84 +202,113 @@ class RunSpec:
 
 
 # --------------------------------------------------------------------------- [[robots]]
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class TransformSpec:
+class TransformSpec(Section):
     """A rigid transform: position ``p`` and roll-pitch-yaw angles ``rpy`` (R = Rz Ry Rx)."""
 
-    p: tuple[float, ...] = spec(VEC3, "position, m", _ZERO3)
-    rpy: tuple[float, ...] = spec(
-        VEC3, "roll, pitch, yaw, rad (R = Rz(yaw) Ry(pitch) Rx(roll))", _ZERO3
-    )
+    p: Annotated[tuple[float, ...], _VEC3, _doc("position, m (|·| <= 1e3)")] = _ZERO3
+    rpy: Annotated[
+        tuple[float, ...],
+        Vector(_ANGLE, length=3),
+        _doc("roll, pitch, yaw, rad (R = Rz(yaw) Ry(pitch) Rx(roll)); |·| <= 1e3"),
+    ] = _ZERO3
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class PlatformSpec:
+_INERTIA_DOC = "inertia about the mass centre, kg·m² (entries up to 1e5)"
+
+
+class PlatformSpec(Section):
     """An explicit differential-drive platform."""
 
-    wheel_radius: float = spec(Number(gt=0.0), "wheel radius r, m")
-    half_track: float = spec(Number(gt=0.0), "half the wheel track b, m")
-    mass: float = spec(Number(gt=0.0), "platform mass, kg")
-    com: tuple[float, ...] = spec(VEC3, "mass centre in the platform frame P, m", _ZERO3)
-    inertia: tuple[tuple[float, ...], ...] = spec(Inertia(), "inertia about the mass centre, kg·m²")
-    wheel_torque_limit: float | None = spec(
-        Number(gt=0.0), "wheel torque saturation, N·m (default: none)", None
+    wheel_radius: Annotated[float, _LENGTH, _doc("wheel radius r, m (<= 1e3)")]
+    half_track: Annotated[float, _LENGTH, _doc("half the wheel track b, m (<= 1e3)")]
+    mass: Annotated[float, _MASS, _doc("platform mass, kg (1e-6 to 1e5)")]
+    com: Annotated[tuple[float, ...], _VEC3, _doc("mass centre in the platform frame P, m")] = (
+        _ZERO3
     )
+    inertia: Annotated[tuple[tuple[float, ...], ...], Inertia(INERTIA_MAX), _doc(_INERTIA_DOC)]
+    wheel_torque_limit: Annotated[
+        float | None,
+        Real(gt=0.0, le=TORQUE_MAX),
+        _doc("wheel torque saturation, N·m, up to 1e9 (default: none)"),
+    ] = None
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class JointSpec:
+class JointSpec(Section):
     """An explicit arm joint; ``joints[j]`` moves ``links[j]``."""
 
-    name: str = spec(String(), "joint name")
-    kind: str = spec(String(("revolute", "prismatic")), "joint type")
-    axis: tuple[float, ...] = spec(VEC3, "unit axis in the child (link) frame")
-    origin: TransformSpec = spec(
-        Table(TransformSpec), "pose of the link frame in its parent at q = 0", TransformSpec()
+    name: Annotated[str, Text(max_length=200), _doc("joint name")]
+    kind: Annotated[str, Choice(("revolute", "prismatic")), _doc("joint type")]
+    axis: Annotated[
+        tuple[float, ...],
+        Vector(Real(ge=-1.0, le=1.0), length=3),
+        _doc("unit axis in the child (link) frame"),
+    ]
+    origin: Annotated[TransformSpec, _doc("pose of the link frame in its parent at q = 0")] = (
+        TransformSpec()
     )
-    torque_limit: float | None = spec(Number(gt=0.0), "actuator saturation (default: none)", None)
+    torque_limit: Annotated[
+        float | None,
+        Real(gt=0.0, le=TORQUE_MAX),
+        _doc("actuator saturation, N·m or N, up to 1e9 (default: none)"),
+    ] = None
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _axis_is_unit(self) -> JointSpec:
         norm = math.sqrt(sum(a * a for a in self.axis))
         if abs(norm - 1.0) > 1e-9:
-            raise fail(join_path(path, "axis"), f"expected a unit vector, got |axis| = {norm:.9g}")
+            raise refuse("axis", f"expected a unit vector, got |axis| = {norm:.9g}")
         return self
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class LinkSpec:
+class LinkSpec(Section):
     """An explicit arm link (inertia in its link frame)."""
 
-    name: str = spec(String(), "link name")
-    mass: float = spec(Number(gt=0.0), "mass, kg")
-    com: tuple[float, ...] = spec(VEC3, "mass centre in the link frame, m", _ZERO3)
-    inertia: tuple[tuple[float, ...], ...] = spec(Inertia(), "inertia about the mass centre, kg·m²")
+    name: Annotated[str, Text(max_length=200), _doc("link name")]
+    mass: Annotated[float, _MASS, _doc("mass, kg (1e-6 to 1e5)")]
+    com: Annotated[tuple[float, ...], _VEC3, _doc("mass centre in the link frame, m")] = _ZERO3
+    inertia: Annotated[tuple[tuple[float, ...], ...], Inertia(INERTIA_MAX), _doc(_INERTIA_DOC)]
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class DescriptionSpec:
+class DescriptionSpec(Section):
     """An explicit mobile manipulator (instead of a preset)."""
 
-    platform: PlatformSpec = spec(Table(PlatformSpec), "the platform")
-    mount: TransformSpec = spec(
-        Table(TransformSpec), "pose of the arm base in the platform frame", TransformSpec()
+    platform: Annotated[PlatformSpec, _doc("the platform")]
+    mount: Annotated[TransformSpec, _doc("pose of the arm base in the platform frame")] = (
+        TransformSpec()
     )
-    joints: tuple[JointSpec, ...] = spec(TableArray(JointSpec, min_length=1), "arm joints")
-    links: tuple[LinkSpec, ...] = spec(TableArray(LinkSpec, min_length=1), "arm links")
-    tip: TransformSpec = spec(
-        Table(TransformSpec), "grasp frame in the last link frame", TransformSpec()
-    )
+    joints: Annotated[tuple[JointSpec, ...], Field(min_length=1, description="arm joints")]
+    links: Annotated[tuple[LinkSpec, ...], Field(min_length=1, description="arm links")]
+    tip: Annotated[TransformSpec, _doc("grasp frame in the last link frame")] = TransformSpec()
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _one_link_per_joint(self) -> DescriptionSpec:
         if len(self.joints) != len(self.links):
-            raise fail(
-                join_path(path, "links"),
+            raise refuse(
+                "links",
                 f"expected one link per joint ({len(self.joints)}), got {len(self.links)}",
             )
         return self
 
 
-# Ranges of preset keyword arguments by name: what must be positive; "limit"s may be inf (none).
-_POSITIVE_WORDS = ("mass", "inertia", "radius", "track", "length")
+# Ranges of preset keyword arguments by name: masses, inertias and lengths are positive;
+# torque "limit"s may be inf (none); anything else is a position.
+_MASS_WORDS = ("mass",)
+_INERTIA_WORDS = ("inertia",)
+_LENGTH_WORDS = ("radius", "track", "length")
+
+
+def _preset_parameter_kind(name: str, default: Any) -> Kind:
+    if "limit" in name:
+        number = Real(gt=0.0, le=TORQUE_MAX, infinite_ok=True)
+    elif any(w in name for w in _MASS_WORDS):
+        number = _MASS
+    elif any(w in name for w in _INERTIA_WORDS):
+        number = Real(gt=0.0, le=INERTIA_MAX)
+    elif any(w in name for w in _LENGTH_WORDS):
+        number = _LENGTH
+    else:
+        number = _POSITION
+    return Vector(number, length=len(default)) if isinstance(default, tuple) else number
 
 
 def _preset_parameter_kinds(preset: str) -> dict[str, tuple[Kind, Any]]:
@@ -226,17 +317,11 @@ def _preset_parameter_kinds(preset: str) -> dict[str, tuple[Kind, Any]]:
     for p in inspect.signature(PRESETS[preset]).parameters.values():
         if p.name == "name" or p.default is inspect.Parameter.empty:
             continue
-        is_limit = "limit" in p.name
-        if is_limit:
-            number = Number(gt=0.0, finite=False)
-        elif any(w in p.name for w in _POSITIVE_WORDS):
-            number = Number(gt=0.0)
-        else:
-            number = Number()
-        is_tuple = isinstance(p.default, tuple)
-        kind: Kind = Array(number, length=len(p.default)) if is_tuple else number
-        out[p.name] = (kind, p.default)
+        out[p.name] = (_preset_parameter_kind(p.name, p.default), p.default)
     return out
+
+
+_PRESET_KINDS = {preset: _preset_parameter_kinds(preset) for preset in PRESETS}
 
 
 def _limit_to_none(value: Any) -> Any:
@@ -254,151 +339,215 @@ def _none_to_inf(value: Any) -> Any:
     return math.inf if value is None else value
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class RobotSpec:
+class _Parameters(Kind):
+    """A table of preset keyword arguments (checked against the preset by the robot)."""
+
+    def describe(self) -> str:
+        return "a table of the preset's keyword arguments"
+
+    def check(self, value: object) -> dict[str, Any]:
+        if not isinstance(value, Mapping):
+            raise self.bad(value)
+        return dict(value)
+
+    def json_schema(self) -> dict[str, Any]:
+        return {"type": "object"}
+
+
+class RobotSpec(Section):
     """``[[robots]]``: one mobile manipulator and its initial heading."""
 
-    name: str | None = spec(String(), "robot name (default: robot1, robot2, ...)", None)
-    preset: str | None = spec(
-        String(lambda: PRESETS.keys()), "preset robot (give this or description)", None
+    name: Annotated[
+        str | None, Text(max_length=200), _doc("robot name (default: robot1, robot2, ...)")
+    ] = None
+    preset: Annotated[
+        str | None, Choice(lambda: PRESETS.keys()), _doc("preset robot (give this or description)")
+    ] = None
+    parameters: Annotated[
+        dict[str, Any],
+        _Parameters(),
+        _doc(
+            "keyword arguments of the preset (e.g. d, link_masses); masses 1e-6 to 1e5 kg, "
+            "inertias up to 1e5 kg·m², lengths up to 1e3 m, torque limits up to 1e9 or inf (none)"
+        ),
+    ] = Field(default_factory=dict)
+    description: Annotated[DescriptionSpec | None, _doc("explicit robot (give this or preset)")] = (
+        None
     )
-    parameters: dict[str, Any] = spec(
-        RawTable(),
-        "keyword arguments of the preset (e.g. d, link_masses); torque limits may be inf (none)",
-        factory=dict,
-    )
-    description: DescriptionSpec | None = spec(
-        Table(DescriptionSpec), "explicit robot (give this or preset)", None
-    )
-    heading: float = spec(Number(), "initial platform heading, rad (the task does not fix it)")
-    attached: bool = spec(
+    heading: Annotated[
+        float,
+        _ANGLE,
+        _doc("initial platform heading, rad, |·| <= 1e3 (the task does not fix it)"),
+    ]
+    attached: Annotated[
+        bool,
         Boolean(),
-        "holds its grasp at t = 0; false: assembled at its grasp pose with the grasp open, "
-        "driven alongside (it can join with an attach event)",
-        True,
-    )
+        _doc(
+            "holds its grasp at t = 0; false: assembled at its grasp pose with the grasp open, "
+            "driven alongside (it can join with an attach event)"
+        ),
+    ] = True
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _preset_or_description(self) -> RobotSpec:
         if (self.preset is None) == (self.description is None):
-            raise fail(
-                path,
+            raise refuse(
+                "",
                 "expected exactly one of 'preset' or 'description', got "
                 + ("both" if self.preset is not None else "neither"),
             )
         if self.preset is None:
             if self.parameters:
-                raise fail(
-                    join_path(path, "parameters"),
+                raise refuse(
+                    "parameters",
                     "only allowed with a preset (an explicit description gives every value)",
                 )
             return self
-        kinds = _preset_parameter_kinds(self.preset)
-        params: dict[str, Any] = {}
+        kinds = _PRESET_KINDS[self.preset]
         for key, value in self.parameters.items():
             if key not in kinds:
-                raise fail(
-                    join_path(join_path(path, "parameters"), key),
+                raise refuse(
+                    f"parameters.{key}",
                     f"unknown key for preset {self.preset!r} (allowed: {', '.join(kinds)})",
                 )
-            params[key] = _limit_to_none(
-                kinds[key][0].parse(value, join_path(join_path(path, "parameters"), key))
-            )
-        for key, (_, default) in kinds.items():
-            params.setdefault(key, default)
-        return dataclasses.replace(self, parameters=params)
+            try:
+                kinds[key][0].check(value)
+            except Exception as exc:
+                ctx = getattr(exc, "context", None) or {}
+                raise refuse(
+                    f"parameters.{key}{ctx.get('key', '')}", str(ctx.get("message", exc))
+                ) from None
+        return self
+
+    def resolved(self, index: int) -> RobotSpec:
+        """This robot with its name and every preset parameter filled in."""
+        update: dict[str, Any] = {}
+        if self.name is None:
+            update["name"] = f"robot{index + 1}"
+        if self.preset is not None:
+            kinds = _PRESET_KINDS[self.preset]
+            params = {
+                key: _limit_to_none(kinds[key][0].check(value))
+                for key, value in self.parameters.items()
+            }
+            for key, (_, default) in kinds.items():
+                params.setdefault(key, default)
+            update["parameters"] = params
+        return self.model_copy(update=update)
 
 
 def _dump_robot(robot: RobotSpec) -> dict[str, Any]:
-    out = dump_table(robot)
-    if "parameters" in out:
-        # Leave out parameters whose default is "no limit" so the dict stays TOML/JSON friendly.
-        params = {}
-        for k, v in robot.parameters.items():
-            if v is None or (isinstance(v, tuple) and all(x is None for x in v)):
-                continue
-            params[k] = _none_to_inf(list(v)) if isinstance(v, tuple) else v
-        out["parameters"] = params
-        if not params:
-            del out["parameters"]
+    out = _dump(robot)
+    # Leave out parameters whose default is "no limit" so the dict stays TOML/JSON friendly.
+    params = {}
+    for k, v in robot.parameters.items():
+        if v is None or (isinstance(v, tuple) and all(x is None for x in v)):
+            continue
+        params[k] = _none_to_inf(list(v)) if isinstance(v, tuple) else v
+    out["parameters"] = params
+    if not params:
+        del out["parameters"]
     return out
 
 
 # --------------------------------------------------------------------------- [payload]
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class GraspSpec:
+class GraspSpec(Section):
     """``[[payload.grasps]]``: one grasp, in robot order."""
 
-    position: tuple[float, ...] = spec(VEC3, "grasp point in the object frame O, m")
-    yaw: float = spec(
-        Number(), "yaw of the robot's grasp frame relative to O, rad (its x axis: the arm)", 0.0
-    )
+    position: Annotated[
+        tuple[float, ...], _VEC3, _doc("grasp point in the object frame O, m (|·| <= 1e3)")
+    ]
+    yaw: Annotated[
+        float,
+        _ANGLE,
+        _doc("yaw of the robot's grasp frame relative to O, rad (its x axis: the arm)"),
+    ] = 0.0
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class GraspLayoutSpec:
+class GraspLayoutSpec(Section):
     """``payload.layout``: grasps placed by a rule instead of one by one."""
 
-    kind: str = spec(String(("circle",)), "layout rule: n grasps evenly on a horizontal circle")
-    n: int = spec(Integer(ge=1), "number of grasps (must equal the number of robots)")
-    radius: float = spec(Number(gt=0.0), "circle radius, m")
-    height: float = spec(Number(), "height of the circle in O, m", 0.0)
-    phase: float = spec(Number(), "angle of the first grasp about O's z axis, rad", 0.0)
+    kind: Annotated[
+        str, Choice(("circle",)), _doc("layout rule: n grasps evenly on a horizontal circle")
+    ]
+    n: Annotated[
+        int, Integer(ge=1, le=1000), _doc("number of grasps (must equal the number of robots)")
+    ]
+    radius: Annotated[float, _LENGTH, _doc("circle radius, m (<= 1e3)")]
+    height: Annotated[float, _POSITION, _doc("height of the circle in O, m")] = 0.0
+    phase: Annotated[float, _ANGLE, _doc("angle of the first grasp about O's z axis, rad")] = 0.0
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class PayloadSpec:
+class PayloadSpec(Section):
     """``[payload]``: the object, its grasps and its initial state."""
 
-    mass: float = spec(Number(gt=0.0), "object mass, kg")
-    inertia: tuple[tuple[float, ...], ...] = spec(
-        Inertia(), "inertia about the mass centre (frame O), kg·m²"
-    )
-    task_dim: int = spec(Integer(ge=4, le=6), "4 (x, y, z, yaw: the paper's task) or 6", 4)
-    grasps: tuple[GraspSpec, ...] = spec(
-        TableArray(GraspSpec), "grasps in robot order (or give layout)", ()
-    )
-    layout: GraspLayoutSpec | None = spec(
-        Table(GraspLayoutSpec), "grasp layout rule (instead of grasps)", None
-    )
-    initial_pose: tuple[float, ...] = spec(
-        Array(Number()), "object pose at t = 0: (x, y, z, β), m and rad"
-    )
-    initial_offset: tuple[float, ...] | None = spec(
-        Array(Number()),
-        "added to initial_pose to give the actual start (the trajectory still starts at "
-        "trajectory.start); mm-scale offsets: λ = 180 turns cm into kN·m torques",
-        None,
-    )
-    initial_velocity: tuple[float, ...] | None = spec(
-        Array(Number()), "object velocity at t = 0, world-aligned (default: at rest)", None
-    )
+    mass: Annotated[float, _MASS, _doc("object mass, kg (1e-6 to 1e5)")]
+    inertia: Annotated[
+        tuple[tuple[float, ...], ...],
+        Inertia(INERTIA_MAX),
+        _doc("inertia about the mass centre (frame O), kg·m² (entries up to 1e5)"),
+    ]
+    task_dim: Annotated[
+        int, Integer(ge=4, le=6), _doc("4 (x, y, z, yaw: the paper's task) or 6")
+    ] = 4
+    grasps: Annotated[
+        tuple[GraspSpec, ...],
+        Field(max_length=1000, description="grasps in robot order (or give layout)"),
+    ] = ()
+    layout: Annotated[GraspLayoutSpec | None, _doc("grasp layout rule (instead of grasps)")] = None
+    initial_pose: Annotated[
+        tuple[float, ...],
+        _POSE,
+        _doc("object pose at t = 0: (x, y, z, β), m and rad (|·| <= 1e3)"),
+    ]
+    initial_offset: Annotated[
+        tuple[float, ...] | None,
+        _POSE,
+        _doc(
+            "added to initial_pose to give the actual start (the trajectory still starts at "
+            "trajectory.start); mm-scale offsets: λ = 180 turns cm into kN·m torques"
+        ),
+    ] = None
+    initial_velocity: Annotated[
+        tuple[float, ...] | None,
+        _POSE,
+        _doc("object velocity at t = 0, world-aligned, m/s and rad/s (default: at rest)"),
+    ] = None
 
     @property
     def pose_size(self) -> int:
         """Length of a pose vector: 4 (x, y, z, β) or 12 (x, y, z, R row by row)."""
         return 4 if self.task_dim == 4 else 12
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _grasps_and_lengths(self) -> PayloadSpec:
         if self.task_dim not in (4, 6):
-            raise fail(join_path(path, "task_dim"), f"expected 4 or 6, got {self.task_dim}")
+            raise refuse("task_dim", f"expected 4 or 6, got {self.task_dim}")
         if self.grasps and self.layout is not None:
-            raise fail(path, "expected one of 'grasps' or 'layout', got both")
+            raise refuse("", "expected one of 'grasps' or 'layout', got both")
         if not self.grasps and self.layout is None:
-            raise fail(join_path(path, "grasps"), "missing required key (or give 'layout')")
+            raise refuse("grasps", "missing required key (or give 'layout')")
         n, k = self.pose_size, self.task_dim
         if len(self.initial_pose) != n:
-            raise fail(
-                join_path(path, "initial_pose"),
+            raise refuse(
+                "initial_pose",
                 f"expected {n} numbers for task_dim {k}, got {len(self.initial_pose)}",
             )
-        offset = self.initial_offset or (0.0,) * k
-        velocity = self.initial_velocity or (0.0,) * k
-        for key, vec in (("initial_offset", offset), ("initial_velocity", velocity)):
-            if len(vec) != k:
-                raise fail(
-                    join_path(path, key), f"expected {k} numbers for task_dim {k}, got {len(vec)}"
-                )
-        return dataclasses.replace(self, initial_offset=offset, initial_velocity=velocity)
+        for key in ("initial_offset", "initial_velocity"):
+            vec = getattr(self, key)
+            if vec is not None and len(vec) != k:
+                raise refuse(key, f"expected {k} numbers for task_dim {k}, got {len(vec)}")
+        return self
+
+    def resolved(self) -> PayloadSpec:
+        """The payload with its initial offset and velocity filled in (zeros)."""
+        k = self.task_dim
+        return self.model_copy(
+            update={
+                "initial_offset": self.initial_offset or (0.0,) * k,
+                "initial_velocity": self.initial_velocity or (0.0,) * k,
+            }
+        )
 
     @property
     def n_grasps(self) -> int:
@@ -407,226 +556,148 @@ class PayloadSpec:
 
 
 # --------------------------------------------------------------------------- [trajectory]
-def _axis_kind() -> Kind:
-    return Integer(ge=0, le=11)
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class QuinticSinusoidSpec:
+class QuinticSinusoidSpec(Section):
     """``kind = "quintic_sinusoid"``: quintic ramp start → end over duration with a sinusoid on
     one axis (DESIGN §6), then hold."""
 
-    kind: str = spec(String(("quintic_sinusoid",)), "trajectory kind")
-    start: tuple[float, ...] | None = spec(
-        Array(Number()), "start pose (default: payload.initial_pose)", None
-    )
-    end: tuple[float, ...] = spec(Array(Number()), "end pose")
-    duration: float = spec(Number(gt=0.0), "ramp duration T, s (then the end pose is held)")
-    amplitude: float = spec(Number(), "sinusoid amplitude, m (or rad on β)", 0.0)
-    axis: int = spec(_axis_kind(), "pose index of the sinusoid (0 = x, 1 = y, 2 = z, 3 = β)", 0)
-    cycles: float = spec(Number(), "sinusoid periods over the ramp", 1.0)
+    kind: Annotated[Literal["quintic_sinusoid"], _doc("trajectory kind")]
+    start: Annotated[
+        tuple[float, ...] | None, _POSE, _doc("start pose (default: payload.initial_pose)")
+    ] = None
+    end: Annotated[tuple[float, ...], _POSE, _doc("end pose (|·| <= 1e3)")]
+    duration: Annotated[
+        float,
+        Real(gt=0.0, le=DURATION_MAX),
+        _doc("ramp duration T, s, <= 1e6 (then the end pose is held)"),
+    ]
+    amplitude: Annotated[float, _POSITION, _doc("sinusoid amplitude, m (or rad on β)")] = 0.0
+    axis: Annotated[
+        int, Integer(ge=0, le=11), _doc("pose index of the sinusoid (0 = x, 1 = y, 2 = z, 3 = β)")
+    ] = 0
+    cycles: Annotated[
+        float, Real(ge=-1e6, le=1e6), _doc("sinusoid periods over the ramp (|·| <= 1e6)")
+    ] = 1.0
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class PiecewiseQuinticSpec:
+class PiecewiseQuinticSpec(Section):
     """``kind = "piecewise_quintic"``: rest-to-rest quintic segments through waypoints."""
 
-    kind: str = spec(String(("piecewise_quintic",)), "trajectory kind")
-    waypoints: tuple[tuple[float, ...], ...] = spec(
-        Array(Array(Number()), min_length=2), "poses to pass through, at rest"
-    )
-    times: tuple[float, ...] = spec(
-        Array(Number(ge=0.0), min_length=2), "time of each waypoint, s, strictly increasing"
-    )
+    kind: Annotated[Literal["piecewise_quintic"], _doc("trajectory kind")]
+    waypoints: Annotated[
+        tuple[tuple[float, ...], ...],
+        Vector(_POSE, min_length=2),
+        _doc("poses to pass through, at rest"),
+    ]
+    times: Annotated[
+        tuple[float, ...],
+        Vector(Real(ge=0.0, le=DURATION_MAX), min_length=2),
+        _doc("time of each waypoint, s, strictly increasing, <= 1e6"),
+    ]
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _times_increase(self) -> PiecewiseQuinticSpec:
         if len(self.times) != len(self.waypoints):
-            raise fail(
-                join_path(path, "times"),
+            raise refuse(
+                "times",
                 f"expected one time per waypoint ({len(self.waypoints)}), got {len(self.times)}",
             )
         for j in range(1, len(self.times)):
             if not self.times[j] > self.times[j - 1]:
-                raise fail(
-                    f"{join_path(path, 'times')}[{j}]",
+                raise refuse(
+                    f"times[{j}]",
                     f"expected strictly increasing times, got {self.times[j]:g} after "
                     f"{self.times[j - 1]:g}",
                 )
         return self
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class HoldSpec:
+class HoldSpec(Section):
     """``kind = "hold"``: stay at a pose."""
 
-    kind: str = spec(String(("hold",)), "trajectory kind")
-    pose: tuple[float, ...] | None = spec(
-        Array(Number()), "pose to hold (default: payload.initial_pose)", None
-    )
+    kind: Annotated[Literal["hold"], _doc("trajectory kind")]
+    pose: Annotated[
+        tuple[float, ...] | None, _POSE, _doc("pose to hold (default: payload.initial_pose)")
+    ] = None
 
 
-TrajectorySpec = QuinticSinusoidSpec | PiecewiseQuinticSpec | HoldSpec
-_TRAJECTORIES: dict[str, type[Any]] = {
-    "quintic_sinusoid": QuinticSinusoidSpec,
-    "piecewise_quintic": PiecewiseQuinticSpec,
-    "hold": HoldSpec,
-}
+TrajectorySpec = Annotated[
+    QuinticSinusoidSpec | PiecewiseQuinticSpec | HoldSpec, Field(discriminator="kind")
+]
+"""``[trajectory]``: one of the trajectory kinds, selected by ``kind``."""
 
 
 # --------------------------------------------------------------------------- [controller]
-RESERVED_CONTROLLER_KEYS: dict[str, str] = {
-    "period": "scenario.control_period",
-    "initial_factor": "estimates.initial_factor",
-    "rho": "estimates.rho",
-    "low": "estimates.low",
-    "high": "estimates.high",
-    "margin": "estimates.margin",
-    "estimates": "[estimates] (the scenario builder makes them)",
-    "truth": "the robot and payload descriptions",
-}
-"""Controller options that come from elsewhere in the scenario (one source for each value): the
-controller receives them from there, and ``[controller]`` refuses them."""
-
-
-def _option_kind(default: Any) -> Kind:
-    """The kind of a controller option, from its default value (None: an optional numeric)."""
-    if isinstance(default, bool):
-        return Boolean()
-    if isinstance(default, str):
-        return String()
-    if isinstance(default, int):
-        return Integer()
-    # Numbers and arrays alike: gains such as Gamma accept one number, k numbers or N lists of
-    # k; the controller checks the shape when it is built (which `comanip validate` does).
-    return Numeric()
-
-
-def controller_option_kinds(name: str) -> dict[str, tuple[Kind, Any]]:
-    """Kind and default of every ``[controller]`` option of controller ``name``.
-
-    The keys are the option table of ``comanip.control.CONTROLLER_OPTIONS[name]`` and the
-    optional ``EXTRA_OPTIONS`` (``load_weights``, ``f_int``), less
-    :data:`RESERVED_CONTROLLER_KEYS`; where ``comanip.control`` also publishes
-    ``CONTROLLER_OPTION_KINDS`` (explicit kinds with ranges) those win.
-    """
-    from comanip import control
-
-    defaults: Mapping[str, Mapping[str, Any]] = getattr(
-        control, "CONTROLLER_OPTIONS", control.CONTROLLER_DEFAULTS
-    )
-    extras: tuple[str, ...] = tuple(getattr(control, "EXTRA_OPTIONS", ()))
-    explicit: Mapping[str, Mapping[str, Kind]] = getattr(control, "CONTROLLER_OPTION_KINDS", {})
-    table: dict[str, Any] = dict(defaults[name])
-    for key in extras:
-        table.setdefault(key, None)
-    out: dict[str, tuple[Kind, Any]] = {}
-    for key, default in table.items():
-        if key in RESERVED_CONTROLLER_KEYS:
-            continue
-        kind = explicit.get(name, {}).get(key)
-        out[key] = (kind if kind is not None else _option_kind(default), default)
-    return out
-
-
 def controller_names() -> list[str]:
-    """Names of the controllers of ``comanip.control.CONTROLLERS``."""
-    from comanip import control
-
-    return sorted(control.CONTROLLERS)
+    """Names of the controllers (the ``[controller]`` option models)."""
+    return sorted(CONTROLLER_OPTION_MODELS)
 
 
-def _freeze(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return _freeze(value.tolist())
-    if isinstance(value, list | tuple):
-        return tuple(_freeze(v) for v in value)
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+def controller_options_model(name: str) -> type[ControllerOptions]:
+    """The options model of controller ``name``."""
+    return CONTROLLER_OPTION_MODELS[name]
 
 
-@dataclasses.dataclass(frozen=True)
-class ControllerSpec:
-    """``[controller]``: the controller's name and its options (all filled in)."""
-
-    name: str
-    options: dict[str, Any] = dataclasses.field(default_factory=dict)
-
-
-class _ControllerKind(Kind):
-    """``[controller]``: ``name`` plus that controller's options, validated against the
-    defaults published by ``comanip.control``."""
-
-    def describe(self) -> str:
-        return "a table with name = a controller of `comanip list` and its options"
-
-    def parse(self, value: object, path: str) -> ControllerSpec:
-        if not isinstance(value, Mapping):
-            raise fail(path, f"expected {self.describe()}, got {show(value)}")
-        if "name" not in value:
-            raise fail(join_path(path, "name"), "missing required key (the controller to use)")
-        name = String(controller_names).parse(value["name"], join_path(path, "name"))
-        kinds = controller_option_kinds(name)
-        options: dict[str, Any] = {}
-        for key, raw in value.items():
-            if key == "name":
-                continue
-            if key in RESERVED_CONTROLLER_KEYS:
-                raise fail(
-                    join_path(path, key),
-                    f"set by {RESERVED_CONTROLLER_KEYS[key]}, not in [controller] (one source "
-                    "for each value)",
-                )
-            if key not in kinds:
-                raise fail(
-                    join_path(path, key),
-                    f"unknown key for controller {name!r} (allowed: name, {', '.join(kinds)})",
-                )
-            options[key] = kinds[key][0].parse(raw, join_path(path, key))
-        for key, (_, default) in kinds.items():
-            options.setdefault(key, _freeze(default))
-        return ControllerSpec(name, options)
-
-    def dump(self, value: Any) -> Any:
-        out: dict[str, Any] = {"name": value.name}
-        for key, v in value.options.items():
-            if v is None:
-                continue
-            out[key] = _none_to_inf(v) if isinstance(v, tuple) else v
-        return out
+def controller_option_defaults(name: str) -> dict[str, Any]:
+    """Every ``[controller]`` option of controller ``name`` (not ``name``) and its default
+    (None: optional)."""
+    model = CONTROLLER_OPTION_MODELS[name]
+    return {
+        k: info.get_default(call_default_factory=True)
+        for k, info in model.model_fields.items()
+        if k != "name"
+    }
 
 
 # --------------------------------------------------------------------------- others
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class EstimatesSpec:
+class EstimatesSpec(Section):
     """``[estimates]``: initial parameter estimates and projection bounds (DESIGN §5), built from
     the true inertias by the scenario builder (the controller never reads them)."""
 
-    initial_factor: float = spec(Number(gt=0.0), "θ̂(0) = initial_factor · θ_true", 0.5)
-    rho: float = spec(Number(ge=0.0), "adaptation gain ρ of every parameter", 10.0)
-    low: float = spec(Number(ge=0.0, le=1.0), "lower bound factor", 0.1)
-    high: float = spec(Number(ge=1.0), "upper bound factor", 3.0)
-    margin: float = spec(Number(ge=0.0), "absolute bound margin", 0.05)
+    initial_factor: Annotated[
+        float, Real(gt=0.0, le=1e3), _doc("θ̂(0) = initial_factor · θ_true (<= 1e3)")
+    ] = 0.5
+    rho: Annotated[
+        float, Real(ge=0.0, le=1e9), _doc("adaptation gain ρ of every parameter (<= 1e9)")
+    ] = 10.0
+    low: Annotated[float, Real(ge=0.0, le=1.0), _doc("lower bound factor")] = 0.1
+    high: Annotated[float, Real(ge=1.0, le=1e3), _doc("upper bound factor (<= 1e3)")] = 3.0
+    margin: Annotated[
+        float, Real(ge=0.0, le=INERTIA_MAX), _doc("absolute bound margin (<= 1e5)")
+    ] = 0.05
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _initial_within_bounds(self) -> EstimatesSpec:
         if not self.low <= self.initial_factor <= self.high:
-            raise fail(
-                join_path(path, "initial_factor"),
+            raise refuse(
+                "initial_factor",
                 f"expected a value within [low, high] = [{self.low:g}, {self.high:g}] so that "
                 f"θ̂(0) lies inside the bounds, got {self.initial_factor:g}",
             )
         return self
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class NoiseSpec:
+_STD_POSITION = Real(ge=0.0, le=10.0)
+_STD_VELOCITY = Real(ge=0.0, le=100.0)
+
+
+class NoiseSpec(Section):
     """``[noise]``: zero-mean Gaussian measurement noise (standard deviations, SI units)."""
 
-    q: float = spec(Number(ge=0.0), "on every entry of each robot's q (m, rad)", 0.0)
-    zeta: float = spec(Number(ge=0.0), "on every entry of each robot's ζ (m/s, rad/s)", 0.0)
-    X_o: float = spec(Number(ge=0.0), "on every entry of the object pose (m, rad)", 0.0)
-    V_o: float = spec(Number(ge=0.0), "on every entry of the object velocity (m/s, rad/s)", 0.0)
-    seed: int | None = spec(Integer(ge=0), "noise seed (default: scenario.seed)", None)
+    q: Annotated[float, _STD_POSITION, _doc("on every entry of each robot's q (m, rad), <= 10")] = (
+        0.0
+    )
+    zeta: Annotated[
+        float, _STD_VELOCITY, _doc("on every entry of each robot's ζ (m/s, rad/s), <= 100")
+    ] = 0.0
+    X_o: Annotated[
+        float, _STD_POSITION, _doc("on every entry of the object pose (m, rad), <= 10")
+    ] = 0.0
+    V_o: Annotated[
+        float, _STD_VELOCITY, _doc("on every entry of the object velocity (m/s, rad/s), <= 100")
+    ] = 0.0
+    seed: Annotated[
+        int | None, Integer(ge=0, le=10**18), _doc("noise seed (default: scenario.seed)")
+    ] = None
 
     @property
     def enabled(self) -> bool:
@@ -634,91 +705,115 @@ class NoiseSpec:
         return max(self.q, self.zeta, self.X_o, self.V_o) > 0.0
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class PlantSpec:
+class PlantSpec(Section):
     """``[plant]``: options of the simulated plant (defaults: the plant's own)."""
 
-    gravity: float = spec(Number(ge=0.0), "gravity acceleration, m/s²", 9.81)
-    baumgarte: tuple[float, ...] | None = spec(
-        Array(Number(ge=0.0), length=2),
-        "Baumgarte constraint stabilisation (α, β) (default: the plant's)",
-        None,
-    )
-    singularity_tolerance: float | None = spec(
-        Number(gt=0.0), "KKT singularity tolerance (default: the plant's)", None
-    )
+    gravity: Annotated[
+        float, Real(ge=0.0, le=100.0), _doc("gravity acceleration, m/s² (0 to 100)")
+    ] = 9.81
+    baumgarte: Annotated[
+        tuple[float, ...] | None,
+        Vector(Real(ge=0.0, le=1e6), length=2),
+        _doc("Baumgarte constraint stabilisation (α, β), each <= 1e6 (default: the plant's)"),
+    ] = None
+    singularity_tolerance: Annotated[
+        float | None,
+        Real(gt=0.0, le=1.0),
+        _doc("KKT singularity tolerance, (0, 1] (default: the plant's)"),
+    ] = None
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class GuardsSpec:
+class GuardsSpec(Section):
     """``[guards]``: when a run counts as diverged (SimulationDivergedError)."""
 
-    max_abs: float = spec(
-        Number(gt=0.0), "largest allowed |value| of any state entry or torque", 1e6
-    )
-    max_grasp_residual: float = spec(
-        Number(gt=0.0), "largest allowed grasp constraint residual (m, rad)", 1e-3
-    )
+    max_abs: Annotated[
+        float,
+        Real(gt=0.0, le=1e12),
+        _doc("largest allowed |value| of any state entry or torque (<= 1e12)"),
+    ] = 1e6
+    max_grasp_residual: Annotated[
+        float,
+        Real(gt=0.0, le=LENGTH),
+        _doc("largest allowed grasp constraint residual (m, rad), <= 1e3"),
+    ] = 1e-3
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class ReleaseEventSpec:
+_TIME = Annotated[
+    float, Real(ge=0.0, le=DURATION_MAX), _doc("when, s (within the run: 0 to scenario.duration)")
+]
+_ROBOT = Annotated[int, Integer(ge=0, le=999), _doc("robot index (0-based)")]
+_DELAY = Annotated[
+    float,
+    Real(ge=0.0, le=DURATION_MAX),
+    _doc("delay before the controller is told (if it listens), s"),
+]
+
+
+class ReleaseEventSpec(Section):
     """``kind = "release"``: robot lets go of its grasp at ``time``."""
 
-    kind: str = spec(String(("release",)), "event kind")
-    time: float = spec(Number(ge=0.0), "when, s")
-    robot: int = spec(Integer(ge=0), "robot index (0-based)")
-    detection_delay: float = spec(
-        Number(ge=0.0), "delay before the controller is told (if it listens), s", 0.0
-    )
+    kind: Annotated[Literal["release"], _doc("event kind")]
+    time: _TIME
+    robot: _ROBOT
+    detection_delay: _DELAY = 0.0
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class AttachEventSpec:
+class AttachEventSpec(Section):
     """``kind = "attach"``: robot grasps again at ``time`` (plastic impact)."""
 
-    kind: str = spec(String(("attach",)), "event kind")
-    time: float = spec(Number(ge=0.0), "when, s")
-    robot: int = spec(Integer(ge=0), "robot index (0-based)")
-    tolerance: float = spec(Number(gt=0.0), "largest grasp distance that can attach, m", 5e-3)
-    detection_delay: float = spec(
-        Number(ge=0.0), "delay before the controller is told (if it listens), s", 0.0
-    )
+    kind: Annotated[Literal["attach"], _doc("event kind")]
+    time: _TIME
+    robot: _ROBOT
+    tolerance: Annotated[
+        float, Real(gt=0.0, le=LENGTH), _doc("largest grasp distance that can attach, m")
+    ] = 5e-3
+    detection_delay: _DELAY = 0.0
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class PayloadChangeEventSpec:
+class PayloadChangeEventSpec(Section):
     """``kind = "payload_change"``: the object's true inertia changes at ``time`` (e.g. a load is
     added); the controller is not told. Give ``mass`` (and optionally ``inertia``) or
     ``mass_factor``."""
 
-    kind: str = spec(String(("payload_change",)), "event kind")
-    time: float = spec(Number(ge=0.0), "when, s")
-    mass: float | None = spec(Number(gt=0.0), "new object mass, kg (or give mass_factor)", None)
-    mass_factor: float | None = spec(
-        Number(gt=0.0),
-        "the true mass AND inertia tensor multiplied by this factor (the same body, denser), "
-        "relative to the truth just before the event (or give mass)",
-        None,
-    )
-    inertia: tuple[tuple[float, ...], ...] | None = spec(
-        Inertia(),
-        "new inertia about the mass centre (default: unchanged with mass, scaled with mass_factor)",
-        None,
-    )
+    kind: Annotated[Literal["payload_change"], _doc("event kind")]
+    time: _TIME
+    mass: Annotated[
+        float | None, _MASS, _doc("new object mass, kg, 1e-6 to 1e5 (or give mass_factor)")
+    ] = None
+    mass_factor: Annotated[
+        float | None,
+        Real(gt=0.0, le=1e6),
+        _doc(
+            "the true mass AND inertia tensor multiplied by this factor (the same body, denser), "
+            "relative to the truth just before the event, <= 1e6 (or give mass)"
+        ),
+    ] = None
+    inertia: Annotated[
+        tuple[tuple[float, ...], ...] | None,
+        Inertia(INERTIA_MAX),
+        _doc(
+            "new inertia about the mass centre (default: unchanged with mass, scaled with "
+            "mass_factor)"
+        ),
+    ] = None
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _mass_or_factor(self) -> PayloadChangeEventSpec:
         if (self.mass is None) == (self.mass_factor is None):
-            raise fail(
-                path,
+            raise refuse(
+                "",
                 "expected exactly one of 'mass' or 'mass_factor', got "
                 + ("both" if self.mass is not None else "neither"),
             )
         return self
 
 
-EventSpec = ReleaseEventSpec | AttachEventSpec | PayloadChangeEventSpec
-EVENT_SPECS: dict[str, type[Any]] = {
+EventSpec = Annotated[
+    ReleaseEventSpec | AttachEventSpec | PayloadChangeEventSpec, Field(discriminator="kind")
+]
+"""``[[events]]``: one timed event, selected by ``kind``."""
+
+EVENT_SPECS: dict[str, type[Section]] = {
     "release": ReleaseEventSpec,
     "attach": AttachEventSpec,
     "payload_change": PayloadChangeEventSpec,
@@ -726,101 +821,145 @@ EVENT_SPECS: dict[str, type[Any]] = {
 """Event kinds of ``[[events]]`` and their schema (the simulator dispatches on ``kind``)."""
 
 
-class _EventArray(TableArray):
-    """``[[events]]``: each table parsed by its ``kind``."""
-
-    def __init__(self) -> None:
-        super().__init__(ReleaseEventSpec)
-        self._tagged = Tagged(EVENT_SPECS)
-
-    def describe(self) -> str:
-        return "an array of tables with kind = " + " | ".join(f'"{k}"' for k in EVENT_SPECS)
-
-    def parse(self, value: object, path: str) -> tuple[Any, ...]:
-        if not isinstance(value, list | tuple) or not all(isinstance(v, Mapping) for v in value):
-            raise fail(path, f"expected {self.describe()}, got {show(value)}")
-        return tuple(self._tagged.parse(v, f"{path}[{k}]") for k, v in enumerate(value))
-
-
 # --------------------------------------------------------------------------- top level
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class Scenario:
+class Scenario(Section):
     """A whole scenario file, resolved (every default filled in)."""
 
-    scenario: RunSpec = spec(Table(RunSpec), "name, timing, integrator, seed")
-    robots: tuple[RobotSpec, ...] = spec(
-        TableArray(RobotSpec, min_length=1), "the mobile manipulators, in grasp order"
-    )
-    payload: PayloadSpec = spec(Table(PayloadSpec), "the object and its grasps")
-    trajectory: TrajectorySpec = spec(Tagged(_TRAJECTORIES), "desired object motion")
-    controller: ControllerSpec = spec(_ControllerKind(), "controller name and options")
-    estimates: EstimatesSpec = spec(
-        Table(EstimatesSpec), "initial estimates and bounds", EstimatesSpec()
-    )
-    noise: NoiseSpec = spec(Table(NoiseSpec), "measurement noise", NoiseSpec())
-    plant: PlantSpec = spec(Table(PlantSpec), "plant options", PlantSpec())
-    guards: GuardsSpec = spec(Table(GuardsSpec), "divergence guards", GuardsSpec())
-    events: tuple[EventSpec, ...] = spec(_EventArray(), "timed events, any order", ())
+    scenario: Annotated[RunSpec, _doc("name, timing, integrator, seed")]
+    robots: Annotated[
+        tuple[RobotSpec, ...],
+        Field(min_length=1, max_length=1000, description="the mobile manipulators, in grasp order"),
+    ]
+    payload: Annotated[PayloadSpec, _doc("the object and its grasps")]
+    trajectory: Annotated[TrajectorySpec, _doc("desired object motion")]
+    controller: Annotated[ControllerSpec, _doc("controller name and options")]
+    estimates: Annotated[EstimatesSpec, _doc("initial estimates and bounds")] = EstimatesSpec()
+    noise: Annotated[NoiseSpec, _doc("measurement noise")] = NoiseSpec()
+    plant: Annotated[PlantSpec, _doc("plant options")] = PlantSpec()
+    guards: Annotated[GuardsSpec, _doc("divergence guards")] = GuardsSpec()
+    events: Annotated[
+        tuple[EventSpec, ...], Field(max_length=10_000, description="timed events, any order")
+    ] = ()
 
-    def __validate__(self, path: str) -> Self:
+    @model_validator(mode="after")
+    def _sections_agree(self) -> Scenario:
         n_robots = len(self.robots)
-        robots = tuple(
-            r if r.name is not None else dataclasses.replace(r, name=f"robot{k + 1}")
-            for k, r in enumerate(self.robots)
-        )
-        names = [r.name for r in robots]
+        names = [
+            r.name if r.name is not None else f"robot{k + 1}" for k, r in enumerate(self.robots)
+        ]
         for k, nm in enumerate(names):
             if nm in names[:k]:
-                raise fail(f"robots[{k}].name", f"robot names must be unique, got {nm!r} twice")
+                raise refuse(f"robots[{k}].name", f"robot names must be unique, got {nm!r} twice")
         pay = self.payload
         if pay.n_grasps != n_robots:
             key = "payload.layout.n" if pay.layout is not None else "payload.grasps"
-            raise fail(key, f"expected one grasp per robot ({n_robots}), got {pay.n_grasps}")
-        traj = _resolve_trajectory(self.trajectory, pay)
-        noise = self.noise
-        if noise.seed is None:
-            noise = dataclasses.replace(noise, seed=self.scenario.seed)
+            raise refuse(key, f"expected one grasp per robot ({n_robots}), got {pay.n_grasps}")
+        _check_trajectory(self.trajectory, pay)
+        _check_controller(self.controller, n_robots, pay.task_dim)
+        duration = self.scenario.duration
         for k, ev in enumerate(self.events):
-            where = f"events[{k}]"
-            if ev.time > self.scenario.duration:
-                raise fail(
-                    f"{where}.time",
-                    f"expected a time within the run [0, {self.scenario.duration:g}] s, "
-                    f"got {ev.time:g}",
+            if ev.time > duration:
+                raise refuse(
+                    f"events[{k}].time",
+                    f"expected a time within the run [0, {duration:g}] s, got {ev.time:g}",
                 )
             robot = getattr(ev, "robot", None)
             if robot is not None and robot >= n_robots:
-                raise fail(
-                    f"{where}.robot",
+                raise refuse(
+                    f"events[{k}].robot",
                     f"expected a robot index in 0..{n_robots - 1}, got {robot}",
                 )
-        events = tuple(sorted(self.events, key=lambda e: e.time))
-        return dataclasses.replace(self, robots=robots, trajectory=traj, noise=noise, events=events)
+        return self
 
 
-def _resolve_trajectory(traj: Any, pay: PayloadSpec) -> Any:
-    """Fill the trajectory's pose defaults from the payload and check vector lengths."""
+def _check_trajectory(traj: Any, pay: PayloadSpec) -> None:
+    """Vector lengths of the trajectory against the payload's pose size."""
     n = pay.pose_size
-    base = "trajectory"
     if isinstance(traj, QuinticSinusoidSpec):
-        start = traj.start if traj.start is not None else pay.initial_pose
-        for key, vec in (("start", start), ("end", traj.end)):
-            if len(vec) != n:
-                raise fail(f"{base}.{key}", f"expected {n} numbers (pose size), got {len(vec)}")
+        for key, vec in (("start", traj.start), ("end", traj.end)):
+            if vec is not None and len(vec) != n:
+                raise refuse(
+                    f"trajectory.{key}", f"expected {n} numbers (pose size), got {len(vec)}"
+                )
         if traj.axis >= n:
-            raise fail(f"{base}.axis", f"expected a pose index in 0..{n - 1}, got {traj.axis}")
-        return dataclasses.replace(traj, start=start)
-    if isinstance(traj, PiecewiseQuinticSpec):
+            raise refuse("trajectory.axis", f"expected a pose index in 0..{n - 1}, got {traj.axis}")
+    elif isinstance(traj, PiecewiseQuinticSpec):
         for j, w in enumerate(traj.waypoints):
             if len(w) != n:
-                raise fail(
-                    f"{base}.waypoints[{j}]", f"expected {n} numbers (pose size), got {len(w)}"
+                raise refuse(
+                    f"trajectory.waypoints[{j}]", f"expected {n} numbers (pose size), got {len(w)}"
                 )
-        return traj
-    pose = traj.pose if traj.pose is not None else pay.initial_pose
-    if len(pose) != n:
-        raise fail(f"{base}.pose", f"expected {n} numbers (pose size), got {len(pose)}")
-    return dataclasses.replace(traj, pose=pose)
+    elif traj.pose is not None and len(traj.pose) != n:
+        raise refuse("trajectory.pose", f"expected {n} numbers (pose size), got {len(traj.pose)}")
+
+
+def _gain_lengths(value: Any) -> tuple[int, ...]:
+    """() for a number, (n,) for a flat array, (rows, n) for an array of arrays."""
+    if not isinstance(value, tuple):
+        return ()
+    if value and isinstance(value[0], tuple):
+        return (len(value), len(value[0]))
+    return (len(value),)
+
+
+def _check_controller(ctrl: ControllerOptions, n_robots: int, k: int) -> None:
+    """The option shapes that the robots' number and the task dimension fix: per-robot task
+    gains (a number, k values, or N lists of k), task vectors (a number or k), one load weight
+    per robot, N rows of k internal wrench setpoints."""
+    options = ctrl.options
+    per_robot_task = {"Gamma"}
+    task = {"Kp", "Kd"}
+    for key, value in options.items():
+        if value is None:
+            continue
+        shape = _gain_lengths(value)
+        where = f"controller.{key}"
+        if key in per_robot_task and shape not in ((), (k,), (n_robots, k)):
+            raise refuse(
+                where,
+                f"expected a number, {k} values (task_dim) or {n_robots} lists of {k} (one per "
+                f"robot), got {show(value)}",
+            )
+        if key in task and shape not in ((), (k,)):
+            raise refuse(where, f"expected a number or {k} values (task_dim), got {show(value)}")
+        if key == "load_weights" and shape != (n_robots,):
+            raise refuse(where, f"expected {n_robots} values (one per robot), got {show(value)}")
+        if key == "f_int" and shape != (n_robots, k):
+            raise refuse(
+                where, f"expected {n_robots} lists of {k} values (one per robot), got {show(value)}"
+            )
+        if key == "joint_damping" and len(shape) == 2 and shape[0] != n_robots:
+            raise refuse(where, f"expected {n_robots} lists (one per robot), got {show(value)}")
+
+
+# Built once: validating a scenario reuses the compiled validator.
+_ADAPTER: TypeAdapter[Scenario] = TypeAdapter(Scenario)
+
+
+def _resolve(sc: Scenario) -> Scenario:
+    """Fill in the derived defaults of a validated scenario."""
+    run = sc.scenario
+    if run.plant_step is None:
+        run = run.model_copy(update={"plant_step": run.control_period})
+    pay = sc.payload.resolved()
+    traj: Any = sc.trajectory
+    if isinstance(traj, QuinticSinusoidSpec) and traj.start is None:
+        traj = traj.model_copy(update={"start": pay.initial_pose})
+    elif isinstance(traj, HoldSpec) and traj.pose is None:
+        traj = traj.model_copy(update={"pose": pay.initial_pose})
+    noise = sc.noise
+    if noise.seed is None:
+        noise = noise.model_copy(update={"seed": run.seed})
+    return sc.model_copy(
+        update={
+            "scenario": run,
+            "robots": tuple(r.resolved(k) for k, r in enumerate(sc.robots)),
+            "payload": pay,
+            "trajectory": traj,
+            "noise": noise,
+            "events": tuple(sorted(sc.events, key=lambda e: e.time)),
+        }
+    )
 
 
 def parse_scenario(raw: Mapping[str, Any]) -> Scenario:
@@ -829,14 +968,86 @@ def parse_scenario(raw: Mapping[str, Any]) -> Scenario:
     Raises
     ------
     ConfigError
-        With the dotted key path of the first offending value.
+        With the dotted key path of the first offending value, the value and what is allowed.
     """
-    return parse_table(Scenario, raw, "")
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"expected a table at the top level, got {show(raw)}")
+    try:
+        sc = _ADAPTER.validate_python(raw)
+    except ValidationError as exc:
+        raise config_error(exc, raw, Scenario) from None
+    except RecursionError:
+        raise ConfigError("tables or arrays nested too deeply") from None
+    return _resolve(sc)
+
+
+def _dump(section: Section) -> dict[str, Any]:
+    """A section as plain TOML/JSON-able values (None fields left out: TOML has no null)."""
+    out: dict[str, Any] = {}
+    for key in type(section).model_fields:
+        value = getattr(section, key)
+        if value is None:
+            continue
+        if isinstance(value, Section):
+            out[key] = _dump(value)
+        elif isinstance(value, tuple) and value and isinstance(value[0], Section):
+            out[key] = [_dump(v) for v in value]
+        elif isinstance(value, tuple | list):
+            out[key] = _none_to_inf(_plain(value))
+        elif isinstance(value, dict):
+            out[key] = {k: _plain(v) for k, v in value.items()}
+        else:
+            out[key] = value
+    return out
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
 
 
 def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
     """The resolved scenario as plain TOML/JSON-able values; ``parse_scenario`` of it gives back
     an equal :class:`Scenario`."""
-    out = dump_table(sc)
+    out = _dump(sc)
     out["robots"] = [_dump_robot(r) for r in sc.robots]
     return out
+
+
+def scenario_json_schema() -> dict[str, Any]:
+    """The JSON Schema of a scenario file (for editors: taplo / Even Better TOML, VS Code)."""
+    schema = _ADAPTER.json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "comanip scenario"
+    schema["description"] = (
+        "A comanip scenario file (docs/scenario_format.md): robots, payload, trajectory, "
+        "controller, estimates, noise, plant, guards and timed events."
+    )
+    return schema
+
+
+def _reference_sections() -> list[tuple[str, type[Section]]]:
+    """The sections of the format reference, in the order of the docs."""
+    return [
+        ("[scenario]", RunSpec),
+        ("[[robots]]", RobotSpec),
+        ("robots[i].description", DescriptionSpec),
+        ("robots[i].description.platform", PlatformSpec),
+        ("robots[i].description.joints[j]", JointSpec),
+        ("robots[i].description.links[j]", LinkSpec),
+        ("transforms (mount, tip, joints[j].origin)", TransformSpec),
+        ("[payload]", PayloadSpec),
+        ("[[payload.grasps]]", GraspSpec),
+        ("payload.layout", GraspLayoutSpec),
+        ('[trajectory] kind = "quintic_sinusoid"', QuinticSinusoidSpec),
+        ('[trajectory] kind = "piecewise_quintic"', PiecewiseQuinticSpec),
+        ('[trajectory] kind = "hold"', HoldSpec),
+        ("[estimates]", EstimatesSpec),
+        ("[noise]", NoiseSpec),
+        ("[plant]", PlantSpec),
+        ("[guards]", GuardsSpec),
+        ('[[events]] kind = "release"', ReleaseEventSpec),
+        ('[[events]] kind = "attach"', AttachEventSpec),
+        ('[[events]] kind = "payload_change"', PayloadChangeEventSpec),
+    ]
