@@ -35,6 +35,7 @@ from pydantic_core import CoreSchema, PydanticCustomError, PydanticUndefined, co
 from comanip.errors import ConfigError
 
 __all__ = [
+    "DATACLASS_CONFIG",
     "Boolean",
     "Choice",
     "Gain",
@@ -51,6 +52,7 @@ __all__ = [
     "join_path",
     "kind_of",
     "refuse",
+    "section_fields",
     "show",
 ]
 
@@ -481,17 +483,36 @@ def kind_of(info: FieldInfo) -> Kind | None:
 
 
 # --------------------------------------------------------------------------- sections
+DATACLASS_CONFIG = ConfigDict(extra="forbid", validate_default=False)
+"""Configuration of a section that is a frozen pydantic *dataclass* rather than a model (for
+tables whose consumers treat them as dataclasses, e.g. ``dataclasses.asdict`` of an event in
+the run's log): ``@dataclass(config=DATACLASS_CONFIG, frozen=True, kw_only=True)``."""
+_SECTION_CONFIG = ConfigDict(extra="forbid", frozen=True, validate_default=False)
+
+
 class Section(BaseModel):
     """Base of every scenario table: frozen, unknown keys refused, defaults validated.
 
     The models are not pydantic-``strict``: the field kinds are, and tables inside arrays of
     tables arrive as lists that the frozen models store as tuples."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=False)
+    model_config = _SECTION_CONFIG
+
+
+def section_fields(tp: Any) -> dict[str, FieldInfo] | None:
+    """The fields of a section type (a :class:`Section` model or a pydantic dataclass),
+    or None for any other type."""
+    if isinstance(tp, type):
+        if issubclass(tp, BaseModel):
+            return dict(tp.model_fields)
+        fields = getattr(tp, "__pydantic_fields__", None)
+        if isinstance(fields, dict):
+            return fields
+    return None
 
 
 def _is_section(tp: Any) -> bool:
-    return isinstance(tp, type) and issubclass(tp, BaseModel)
+    return section_fields(tp) is not None
 
 
 def _strip(tp: Any) -> Any:
@@ -519,7 +540,7 @@ def _variant(tp: Any, raw: object) -> Any:
         member = _strip(member)
         if not _is_section(member) or not isinstance(raw, Mapping):
             continue
-        for name, info in member.model_fields.items():
+        for name, info in _fields(member).items():
             if get_origin(info.annotation) is Literal and raw.get(name) in get_args(
                 info.annotation
             ):
@@ -535,9 +556,13 @@ def _element(tp: Any) -> Any:
     return None
 
 
-def _table_keys(model: type[BaseModel], raw: object) -> str:
-    keys = ", ".join(model.model_fields)
-    name_field = model.model_fields.get("name")
+def _fields(tp: Any) -> dict[str, FieldInfo]:
+    return section_fields(tp) or {}
+
+
+def _table_keys(model: type[Any], raw: object) -> str:
+    keys = ", ".join(_fields(model))
+    name_field = _fields(model).get("name")
     if (
         isinstance(raw, Mapping)
         and name_field is not None
@@ -547,7 +572,13 @@ def _table_keys(model: type[BaseModel], raw: object) -> str:
     return f"(allowed: {keys})"
 
 
-def config_error(exc: Any, raw: object, root: type[BaseModel], prefix: str = "") -> ConfigError:
+# pydantic's error types for an unknown and a missing key (models, dataclasses).
+_UNKNOWN_KEY = ("extra_forbidden", "unexpected_keyword_argument")
+_MISSING_KEY = ("missing", "missing_keyword_only_argument")
+_KEY_ERRORS = _UNKNOWN_KEY + _MISSING_KEY
+
+
+def config_error(exc: Any, raw: object, root: type[Any], prefix: str = "") -> ConfigError:
     """One :class:`ConfigError` line for the first error of a pydantic ``ValidationError``.
 
     Parameters
@@ -556,8 +587,8 @@ def config_error(exc: Any, raw: object, root: type[BaseModel], prefix: str = "")
     raw : object
         The raw input that was validated (to tell table keys from union tags in ``loc`` and to
         show the offending value).
-    root : type of BaseModel
-        The model that was validated (for field docs and allowed keys).
+    root : type
+        The section that was validated (for field docs and allowed keys).
     prefix : str
         The dotted key path of ``raw`` itself.
     """
@@ -565,20 +596,18 @@ def config_error(exc: Any, raw: object, root: type[BaseModel], prefix: str = "")
     loc: tuple[int | str, ...] = tuple(err["loc"])
     path, node, model = prefix, raw, root
     tp: Any = root
-    parent_model: type[BaseModel] | None = None
+    parent_model: type[Any] | None = None
     for i, step in enumerate(loc):
         last = i == len(loc) - 1
         if isinstance(step, int) and isinstance(node, list | tuple):
             path = f"{path}[{step}]"
             node = node[step] if step < len(node) else None
             tp = _element(tp)
-        elif isinstance(node, Mapping) and (
-            step in node or (last and err["type"] in ("missing", "extra_forbidden"))
-        ):
+        elif isinstance(node, Mapping) and (step in node or (last and err["type"] in _KEY_ERRORS)):
             current = _variant(tp, node)
             parent_model = current if _is_section(current) else None
             path = join_path(path, str(step))
-            info = parent_model.model_fields.get(str(step)) if parent_model else None
+            info = _fields(parent_model).get(str(step))
             tp = info.annotation if info is not None else None
             if info is not None and info.metadata:
                 tp = Annotated[(tp, *info.metadata)] if tp is not None else None
@@ -591,11 +620,11 @@ def config_error(exc: Any, raw: object, root: type[BaseModel], prefix: str = "")
     value = node
     if kind == _ERROR_TYPE:
         return fail(join_path(path, str(ctx.get("key", ""))), str(ctx["message"]))
-    if kind == "extra_forbidden":
+    if kind in _UNKNOWN_KEY:
         return fail(path, f"unknown key {_table_keys(model, _container(raw, loc))}")
-    if kind == "missing":
+    if kind in _MISSING_KEY:
         key = str(loc[-1]) if loc else ""
-        info = model.model_fields.get(key)
+        info = _fields(model).get(key)
         doc = info.description if info is not None and info.description else "required"
         return fail(path, f"missing required key ({doc.split(';')[0]})")
     if kind in ("union_tag_invalid", "union_tag_not_found"):
@@ -619,8 +648,8 @@ def _tags(tp: Any, tag: str) -> list[str]:
     out: list[str] = []
     for member in get_args(_strip(tp)):
         member = _strip(member)
-        if _is_section(member) and tag in member.model_fields:
-            out += [str(a) for a in get_args(member.model_fields[tag].annotation)]
+        if tag in _fields(member):
+            out += [str(a) for a in get_args(_fields(member)[tag].annotation)]
     return sorted(out)
 
 
@@ -636,11 +665,11 @@ def _container(raw: object, loc: tuple[int | str, ...]) -> object:
     return node
 
 
-def field_docs(model: type[BaseModel]) -> list[tuple[str, str, str, str]]:
+def field_docs(model: type[Any]) -> list[tuple[str, str, str, str]]:
     """``(key, allowed values, default, doc)`` for every field of ``model``, for the format
     reference."""
     rows = []
-    for name, info in model.model_fields.items():
+    for name, info in _fields(model).items():
         kind = kind_of(info)
         tp = _strip(info.annotation)
         if kind is not None:

@@ -23,6 +23,7 @@ from collections.abc import Mapping
 from typing import Annotated, Any, Literal
 
 from pydantic import Field, TypeAdapter, ValidationError, model_validator
+from pydantic.dataclasses import dataclass
 
 from comanip.config.controllers import (
     CONTROLLER_OPTION_MODELS,
@@ -31,6 +32,7 @@ from comanip.config.controllers import (
     ControllerSpec,
 )
 from comanip.config.kinds import (
+    DATACLASS_CONFIG,
     Boolean,
     Choice,
     Inertia,
@@ -42,6 +44,7 @@ from comanip.config.kinds import (
     Vector,
     config_error,
     refuse,
+    section_fields,
     show,
 )
 from comanip.errors import ConfigError
@@ -114,6 +117,11 @@ _POSE = Vector(_POSITION, min_length=1, max_length=12)
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
+def _count(n: float) -> str:
+    """A step count as a reader writes it: 2e8, 1.5e10, 12000."""
+    return f"{n:.3g}".replace("e+0", "e").replace("e+", "e")
+
+
 def _doc(text: str) -> Any:
     return Field(description=text)
 
@@ -177,15 +185,16 @@ class RunSpec(Section):
             raise refuse(
                 "duration",
                 f"{self.duration:g} s at control_period {self.control_period:g} s is "
-                f"{self.n_steps:.3g} control steps, more than the {MAX_CONTROL_STEPS:.0e} allowed "
+                f"{_count(self.n_steps)} control steps, more than the {_count(MAX_CONTROL_STEPS)} "
+                "allowed "
                 "(shorten the run or lengthen control_period)",
             )
         if self.n_steps * self.substeps > MAX_PLANT_STEPS:
             raise refuse(
                 "plant_step",
                 f"{self.n_steps} control steps of {self.substeps} plant steps each is "
-                f"{self.n_steps * self.substeps:.3g} plant steps, more than the "
-                f"{MAX_PLANT_STEPS:.0e} allowed (lengthen plant_step or shorten the run)",
+                f"{_count(self.n_steps * self.substeps)} plant steps, more than the "
+                f"{_count(MAX_PLANT_STEPS)} allowed (lengthen plant_step or shorten the run)",
             )
         return self
 
@@ -749,7 +758,8 @@ _DELAY = Annotated[
 ]
 
 
-class ReleaseEventSpec(Section):
+@dataclass(config=DATACLASS_CONFIG, frozen=True, kw_only=True)
+class ReleaseEventSpec:
     """``kind = "release"``: robot lets go of its grasp at ``time``."""
 
     kind: Annotated[Literal["release"], _doc("event kind")]
@@ -758,7 +768,8 @@ class ReleaseEventSpec(Section):
     detection_delay: _DELAY = 0.0
 
 
-class AttachEventSpec(Section):
+@dataclass(config=DATACLASS_CONFIG, frozen=True, kw_only=True)
+class AttachEventSpec:
     """``kind = "attach"``: robot grasps again at ``time`` (plastic impact)."""
 
     kind: Annotated[Literal["attach"], _doc("event kind")]
@@ -770,7 +781,8 @@ class AttachEventSpec(Section):
     detection_delay: _DELAY = 0.0
 
 
-class PayloadChangeEventSpec(Section):
+@dataclass(config=DATACLASS_CONFIG, frozen=True, kw_only=True)
+class PayloadChangeEventSpec:
     """``kind = "payload_change"``: the object's true inertia changes at ``time`` (e.g. a load is
     added); the controller is not told. Give ``mass`` (and optionally ``inertia``) or
     ``mass_factor``."""
@@ -813,7 +825,7 @@ EventSpec = Annotated[
 ]
 """``[[events]]``: one timed event, selected by ``kind``."""
 
-EVENT_SPECS: dict[str, type[Section]] = {
+EVENT_SPECS: dict[str, type[Any]] = {
     "release": ReleaseEventSpec,
     "attach": AttachEventSpec,
     "payload_change": PayloadChangeEventSpec,
@@ -981,16 +993,20 @@ def parse_scenario(raw: Mapping[str, Any]) -> Scenario:
     return _resolve(sc)
 
 
-def _dump(section: Section) -> dict[str, Any]:
+def _is_section(value: Any) -> bool:
+    return section_fields(type(value)) is not None
+
+
+def _dump(section: Any) -> dict[str, Any]:
     """A section as plain TOML/JSON-able values (None fields left out: TOML has no null)."""
     out: dict[str, Any] = {}
-    for key in type(section).model_fields:
+    for key in section_fields(type(section)) or {}:
         value = getattr(section, key)
         if value is None:
             continue
-        if isinstance(value, Section):
+        if _is_section(value):
             out[key] = _dump(value)
-        elif isinstance(value, tuple) and value and isinstance(value[0], Section):
+        elif isinstance(value, tuple) and value and _is_section(value[0]):
             out[key] = [_dump(v) for v in value]
         elif isinstance(value, tuple | list):
             out[key] = _none_to_inf(_plain(value))
@@ -1027,7 +1043,7 @@ def scenario_json_schema() -> dict[str, Any]:
     return schema
 
 
-def _reference_sections() -> list[tuple[str, type[Section]]]:
+def _reference_sections() -> list[tuple[str, type[Any]]]:
     """The sections of the format reference, in the order of the docs."""
     return [
         ("[scenario]", RunSpec),

@@ -18,6 +18,7 @@ from comanip.config.kinds import (
     join_path,
     kind_of,
     refuse,
+    section_fields,
     show,
 )
 
@@ -38,5 +39,6 @@ __all__ = [
     "join_path",
     "kind_of",
     "refuse",
+    "section_fields",
     "show",
 ]
