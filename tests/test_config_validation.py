@@ -256,6 +256,9 @@ def test_json_schema_describes_sections_unions_and_ranges() -> None:
         "hold",
     }
     assert defs["PaperOptions"]["additionalProperties"] is False
+    parameters = defs["RobotSpec"]["properties"]["parameters"]
+    assert parameters["additionalProperties"] is False
+    assert parameters["properties"]["platform_mass"]["maximum"] == 1e5
 
 
 def test_json_schema_accepts_the_keys_of_every_builtin_scenario() -> None:

@@ -293,7 +293,11 @@ class Text(Kind):
         return value
 
     def json_schema(self) -> dict[str, Any]:
-        return {"type": "string", "minLength": 1 if self.nonempty else 0, "maxLength": 1000}
+        return {
+            "type": "string",
+            "minLength": 1 if self.nonempty else 0,
+            "maxLength": self.max_length,
+        }
 
 
 class Choice(Kind):

@@ -5,8 +5,11 @@ r"""Controllers by name, built from a scenario's option table.
 
 ``options`` holds
 
-* the scenario's controller table: the keys of :data:`CONTROLLER_OPTIONS` ``[name]`` (their
-  defaults are TOML-compatible values, from which a scenario loader can validate a table);
+* the scenario's controller table: the keys of :data:`CONTROLLER_OPTIONS` ``[name]`` (the
+  defaults of the controller's options model in :mod:`comanip.config.controllers`, plus
+  ``period``). The table is validated by that model -- types, ranges and the shapes that need
+  no robots, one place for the scenario loader and this registry -- and the factories then read
+  typed values; they check only the lengths the robots fix, and name ``controller.<key>``;
 * optionally ``estimates`` -- ``(object BodyEstimate, per-robot tuples of BodyEstimate)`` as
   built by :func:`~comanip.control.base.estimates_from_truth` -- used as given; without it the
   estimates are built from the true parameters with the keys of :data:`ESTIMATE_OPTIONS`

@@ -360,7 +360,13 @@ class _Parameters(Kind):
         return dict(value)
 
     def json_schema(self) -> dict[str, Any]:
-        return {"type": "object"}
+        # Every preset's keyword arguments (which preset applies is a sibling key, so the
+        # schema offers their union; the loader checks them against the named preset).
+        properties: dict[str, Any] = {}
+        for kinds in _PRESET_KINDS.values():
+            for key, (kind, _) in kinds.items():
+                properties.setdefault(key, kind.json_schema())
+        return {"type": "object", "properties": properties, "additionalProperties": False}
 
 
 class RobotSpec(Section):
