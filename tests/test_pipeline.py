@@ -346,3 +346,13 @@ def test_recorder_grows_in_chunks_and_leaves_nan_in_unfilled_entries() -> None:
     assert "late" not in rec and rec.get("late", ()).shape == (10,)
     rec.put(10, "x", [1.0, 1.0])  # written but its row not closed: not part of the record
     assert rec.get("x", (2,)).shape == (10, 2)
+
+
+def test_every_built_in_controller_satisfies_the_reconfigurable_protocol() -> None:
+    from comanip.scenario import build, controller_names, load_scenario, with_controller
+
+    built = build(load_scenario("brahmi2013", ["scenario.duration=0.01"]))
+    for name in controller_names():
+        sc, _ = with_controller(built.scenario, name)
+        ctrl = build(sc).make_controller()
+        assert isinstance(ctrl, ReconfigurableController), name

@@ -23,7 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comanip.control.supervisor import SafeStopSupervisor
-from comanip.interfaces import Controller
+from comanip.interfaces import Controller, Plant
+from comanip.plant import PlantState
 from comanip.results import SimResult
 from comanip.scenario.build import BuiltScenario
 from comanip.scenario.model import (
@@ -135,7 +136,8 @@ def run_scenario(
         See :func:`comanip.sim.simulate`.
     """
     sc = built.scenario
-    ctrl = controller if controller is not None else built.make_controller()
+    ctrl: Controller = controller if controller is not None else built.make_controller()
+    plant: Plant[PlantState] = built.plant  # mypy checks that the Pinocchio plant conforms
     gravity = float(built.controller_options.get("gravity", GRAVITY))
     fallback = None
     if built.estimates is not None:
@@ -148,7 +150,7 @@ def run_scenario(
         **(dict(meta) if meta else {}),
     }
     result = simulate(
-        built.plant,
+        plant,
         ctrl,
         built.trajectory,
         run_settings(sc),
