@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from comanip.errors import ConfigError
+from comanip.errors import ResultError
 from comanip.plots import FIGURES, plot_comparison, plot_result
 from comanip.results import (
     FILES,
@@ -233,18 +233,37 @@ def test_writes_are_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> N
     before = (out / "metrics.json").read_bytes()
 
     def broken_replace(src: str, dst: str) -> None:
-        raise OSError("disk full")
+        raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(os, "replace", broken_replace)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(OSError, match="No space left"):
         save_result(_synthetic(seed=2, wall_time_s=9.0), out)
-    # The earlier files are intact and no temporary file is left behind.
+    # The earlier files are intact and no temporary file or staging folder is left behind.
     assert (out / "metrics.json").read_bytes() == before
     assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["atomic"]
+
+
+def test_a_save_replaces_an_earlier_result_as_a_whole(tmp_path: Path) -> None:
+    out = save_result(_synthetic(seed=1), tmp_path / "again")
+    (out / "figures").mkdir()
+    (out / "figures" / "stale.png").write_bytes(b"old figure")
+    (out / "notes.txt").write_text("from the first run")
+    save_result(_synthetic(seed=2, wall_time_s=9.0), out)
+    assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
+    assert load_result(out).wall_time_s == 9.0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["again"]
+    assert (out.stat().st_mode & 0o777) == 0o777 & ~_umask()
+
+
+def _umask() -> int:
+    old = os.umask(0)
+    os.umask(old)
+    return old
 
 
 def test_load_result_refuses_a_directory_without_a_result(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match=r"missing result\.npz"):
+    with pytest.raises(ResultError, match=r"missing result\.npz"):
         load_result(tmp_path)
 
 

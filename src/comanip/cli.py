@@ -11,35 +11,52 @@ Commands::
 Global options (before or after the command): ``--debug`` shows tracebacks, ``--quiet`` hides the
 progress bar and notes.
 
-Exit codes: 0 success; 2 usage or configuration error (one line on stderr,
+Exit codes: 0 success; 1 internal error (a bug: rerun with ``--debug``); 2 usage, configuration
+or input error, including an unusable output directory (checked before the run, nothing is
+simulated) and a damaged result folder given to ``plot`` (one line on stderr,
 ``comanip: error: <message>``); 3 a run failed -- diverged, singular or an event could not be
-applied -- after its data were saved (the message says where); 130 interrupted (data saved).
+applied -- after its data were saved (the message says where); 4 the run was done but could not
+be saved where asked (disk full, quota, ...): its data were saved in a fallback folder named in the
+message (or, if even that failed, nowhere), or its figures could not be written; 130 interrupted
+(data saved), also for a Ctrl-C during start-up.
+
+The output directory of ``run`` (``--out``, default ``results/<scenario name>`` with the name made
+a safe folder name) is replaced as a whole by a new run; an existing directory that holds
+anything but a comanip result is refused.
+
+Only the standard library is imported at start-up; ``--help``, ``list`` and ``validate`` never
+load Pinocchio or matplotlib.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
 import sys
-import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn, TextIO
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from comanip.errors import ComanipError, ConfigError
-from comanip.results import (
-    SimResult,
-    format_event_table,
-    format_metric_table,
-    load_result,
-    save_result,
-)
 
-__all__ = ["EXIT_CONFIG", "EXIT_DIVERGED", "EXIT_INTERRUPTED", "EXIT_OK", "main"]
+if TYPE_CHECKING:
+    from comanip.results import SimResult
+
+__all__ = [
+    "EXIT_CONFIG",
+    "EXIT_DIVERGED",
+    "EXIT_INTERNAL",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "EXIT_SAVE_FALLBACK",
+    "main",
+]
 
 EXIT_OK = 0
+EXIT_INTERNAL = 1
 EXIT_CONFIG = 2
 EXIT_DIVERGED = 3
+EXIT_SAVE_FALLBACK = 4
 EXIT_INTERRUPTED = 130
 
 DEFAULT_COMPARE = "paper,zhu,fixed,oracle,pd"
@@ -176,22 +193,77 @@ def _exit_code(result: SimResult) -> int:
     return EXIT_INTERRUPTED if failure.get("kind") == "interrupted" else EXIT_DIVERGED
 
 
-def _build(sc: Any, label: str) -> Any:
-    """Build a scenario; its errors name the source like the loader's."""
+def _build(sc: Any, label: str, plant: bool = False) -> Any:
+    """Build a scenario (with its plant for a run); its errors name the source like the
+    loader's."""
     from comanip.scenario import build
 
     try:
-        return build(sc)
+        built = build(sc)
+        if plant:
+            _ = built.initial_state  # builds the plant: its errors are configuration errors
+        return built
     except ConfigError as exc:
         raise ConfigError(f"{label}: {exc}") from exc
 
 
-def _run_one(ctx: _Context, sc: Any, label: str) -> SimResult:
+def _simulate(ctx: _Context, built: Any, label: str) -> SimResult:
     from comanip.sim import simulate
 
-    built = _build(sc, label)
     meta = {"command": ["comanip", *ctx.argv], "source": label}
     return simulate(built, progress=ctx.progress(), progress_file=ctx.err, meta=meta)
+
+
+def _default_out(name: str) -> Path:
+    """``results/<name>`` with the scenario name made one safe folder name."""
+    from comanip.results import safe_folder_name
+
+    return Path("results") / safe_folder_name(name, "scenario")
+
+
+def _fallback_dirs(name: str) -> list[Path]:
+    """Where a run that cannot be saved where asked is kept: a new folder in the system's
+    temporary directory, else in the current directory."""
+    import tempfile
+    import time
+
+    from comanip.results import safe_folder_name
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    leaf = f"comanip-{safe_folder_name(name, 'result')[:60]}-{stamp}"
+    return [Path(tempfile.gettempdir()) / leaf, Path.cwd() / leaf]
+
+
+def _save(ctx: _Context, result: SimResult, out: Path) -> tuple[Path | None, int]:
+    """Save ``result`` in ``out``; if that fails, in a fallback folder (said on stderr).
+
+    Returns the folder it is in (None if nowhere) and EXIT_OK or EXIT_SAVE_FALLBACK.
+    """
+    from comanip.results import save_result
+
+    try:
+        return save_result(result, out), EXIT_OK
+    except OSError as exc:
+        reason = f"{exc.strerror or type(exc).__name__}" + (
+            f" ({exc.filename})" if exc.filename else ""
+        )
+    for place in _fallback_dirs(result.name):
+        try:
+            save_result(result, place)
+        except OSError:
+            continue
+        print(
+            f"comanip: error: could not save the result in {out}: {reason}; the run is kept in "
+            f"{place}",
+            file=ctx.err,
+        )
+        return place, EXIT_SAVE_FALLBACK
+    print(
+        f"comanip: error: could not save the result in {out}: {reason}; no fallback folder "
+        "could be written either: the run is lost",
+        file=ctx.err,
+    )
+    return None, EXIT_SAVE_FALLBACK
 
 
 def _report_failure(ctx: _Context, result: SimResult, where: Path | None) -> None:
@@ -201,6 +273,7 @@ def _report_failure(ctx: _Context, result: SimResult, where: Path | None) -> Non
 
 
 def _cmd_run(ctx: _Context) -> int:
+    from comanip.results import check_output_dir
     from comanip.scenario import load_scenario, with_controller
 
     a = ctx.args
@@ -213,29 +286,42 @@ def _cmd_run(ctx: _Context) -> int:
                 f"controller {a.controller!r} does not take {', '.join(dropped)}; "
                 "those scenario options are not used"
             )
-    result = _run_one(ctx, sc, a.scenario)
-    out = Path(a.out) if a.out else Path("results") / sc.scenario.name
-    save_result(result, out)
+    out = Path(a.out) if a.out else _default_out(sc.scenario.name)
+    check_output_dir(out, "--out" if a.out else "output directory")  # before the run
+    built = _build(sc, a.scenario, plant=True)
+    result = _simulate(ctx, built, a.scenario)
+    saved, save_code = _save(ctx, result, out)
     n_fig = 0
-    if not a.no_plots:
+    if saved is not None and not a.no_plots:
         from comanip.plots import plot_result
 
-        n_fig = len(plot_result(result, out, formats))
+        try:
+            n_fig = len(plot_result(result, saved, formats))
+        except OSError as exc:
+            print(
+                f"comanip: error: could not write the figures in {saved / 'figures'}: "
+                f"{exc.strerror or exc}; draw them later with 'comanip plot {saved}'",
+                file=ctx.err,
+            )
+            save_code = EXIT_SAVE_FALLBACK
+    from comanip.results import format_event_table, format_metric_table
+
     metrics = result.metrics()
     print(format_metric_table([(sc.controller.name, metrics)]), file=ctx.out)
     events = format_event_table([(sc.controller.name, metrics)])
     if events:
         print(f"\nevents (position error |e_pos| before / after each):\n{events}", file=ctx.out)
-    figs = f", {n_fig} figure files in {out / 'figures'}" if n_fig else ""
-    print(
-        f"wrote {out}: result.npz, meta.json, metrics.json, timeseries.csv{figs} "
-        f"(simulated {result.t[-1] if result.n_samples else 0.0:.3f} s in "
-        f"{result.wall_time_s:.2f} s wall)",
-        file=ctx.out,
-    )
+    if saved is not None:
+        figs = f", {n_fig} figure files in {saved / 'figures'}" if n_fig else ""
+        print(
+            f"wrote {saved}: result.npz, meta.json, metrics.json, timeseries.csv{figs} "
+            f"(simulated {result.t[-1] if result.n_samples else 0.0:.3f} s in "
+            f"{result.wall_time_s:.2f} s wall)",
+            file=ctx.out,
+        )
     if not result.success:
-        _report_failure(ctx, result, out)
-    return _exit_code(result)
+        _report_failure(ctx, result, saved)
+    return save_code if save_code != EXIT_OK else _exit_code(result)
 
 
 def _controller_doc(factory: Any) -> str:
@@ -267,7 +353,7 @@ def _cmd_validate(ctx: _Context) -> int:
 
     a = ctx.args
     sc = load_scenario(a.file, a.sets)
-    _build(sc, a.file)
+    _build(sc, a.file)  # robots, start pose, estimates and controller; not the plant
     run = sc.scenario
     print(
         f"{a.file}: ok (scenario {run.name!r}: {len(sc.robots)} robots, controller "
@@ -279,16 +365,24 @@ def _cmd_validate(ctx: _Context) -> int:
 
 
 def _cmd_plot(ctx: _Context) -> int:
-    from comanip.plots import plot_result
+    from comanip.results import load_result
 
     formats = _formats(ctx.args.formats)
     result = load_result(ctx.args.result)
-    paths = plot_result(result, ctx.args.result, formats)
+    from comanip.plots import plot_result
+
+    try:
+        paths = plot_result(result, ctx.args.result, formats)
+    except OSError as exc:
+        raise ConfigError(
+            f"{Path(ctx.args.result) / 'figures'}: cannot write the figures: {exc.strerror or exc}"
+        ) from exc
     print(f"wrote {len(paths)} figure files in {Path(ctx.args.result) / 'figures'}", file=ctx.out)
     return EXIT_OK
 
 
 def _cmd_compare(ctx: _Context) -> int:
+    from comanip.results import check_output_dir, format_event_table, format_metric_table
     from comanip.scenario import controller_names, load_scenario, with_controller
 
     a = ctx.args
@@ -304,43 +398,66 @@ def _cmd_compare(ctx: _Context) -> int:
             )
     base = load_scenario(a.scenario, a.sets)
     out = Path(a.out) if a.out else None
-    results: dict[str, SimResult] = {}
-    rows: list[tuple[str, dict[str, Any]]] = []
+    fig_dir = out if out is not None else _default_out(base.scenario.name)
+    # Every output place is checked before the first run.
+    if out is not None:
+        for n in names:
+            check_output_dir(out / n, "--out")
+    if out is not None or not a.no_plots:
+        check_output_dir(fig_dir, "--out" if out is not None else "output directory", False)
+    builts = {}
     for n in names:
         sc, dropped = with_controller(base, n)
         if dropped:
             ctx.note(f"{n}: does not take {', '.join(dropped)}; those options are not used")
-        result = _run_one(ctx, sc, a.scenario)
+        builts[n] = _build(sc, a.scenario, plant=True)
+    results: dict[str, SimResult] = {}
+    rows: list[tuple[str, dict[str, Any]]] = []
+    save_code = EXIT_OK
+    for n in names:
+        result = _simulate(ctx, builts[n], a.scenario)
         results[n] = result
         rows.append((n, result.metrics()))
+        where: Path | None = None
         if out is not None:
-            save_result(result, out / n)
-            if a.plots:
+            where, code = _save(ctx, result, out / n)
+            save_code = max(save_code, code)
+            if a.plots and where is not None:
                 from comanip.plots import plot_result
 
-                plot_result(result, out / n, formats)
+                plot_result(result, where, formats)
         if not result.success:
-            _report_failure(ctx, result, out / n if out is not None else None)
+            _report_failure(ctx, result, where)
         if _exit_code(result) == EXIT_INTERRUPTED:
             break
     print(format_metric_table(rows), file=ctx.out)
     events = format_event_table(rows)
     if events:
         print(f"\nevents (position error |e_pos| before / after each):\n{events}", file=ctx.out)
-    fig_dir = out if out is not None else Path("results") / base.scenario.name
-    if out is not None:
-        fig_dir.mkdir(parents=True, exist_ok=True)
-        (fig_dir / "compare.json").write_text(
-            json.dumps({n: m for n, m in rows}, indent=2, default=str) + "\n", encoding="utf-8"
-        )
-    if not a.no_plots:
-        from comanip.plots import plot_comparison
+    try:
+        if out is not None:
+            import json
 
-        paths = plot_comparison(results, fig_dir, formats)
-        print(f"wrote {', '.join(str(p) for p in paths)}", file=ctx.out)
+            fig_dir.mkdir(parents=True, exist_ok=True)
+            (fig_dir / "compare.json").write_text(
+                json.dumps({n: m for n, m in rows}, indent=2, default=str) + "\n", encoding="utf-8"
+            )
+        if not a.no_plots:
+            from comanip.plots import plot_comparison
+
+            paths = plot_comparison(results, fig_dir, formats)
+            print(f"wrote {', '.join(str(p) for p in paths)}", file=ctx.out)
+    except OSError as exc:
+        print(
+            f"comanip: error: could not write the comparison in {fig_dir}: {exc.strerror or exc}",
+            file=ctx.err,
+        )
+        save_code = EXIT_SAVE_FALLBACK
     codes = [_exit_code(r) for r in results.values()]
     if EXIT_INTERRUPTED in codes:
         return EXIT_INTERRUPTED
+    if save_code != EXIT_OK:
+        return save_code
     return EXIT_DIVERGED if EXIT_DIVERGED in codes else EXIT_OK
 
 
@@ -356,10 +473,23 @@ _COMMANDS = {
 def main(
     argv: Sequence[str] | None = None, *, stdout: TextIO | None = None, stderr: TextIO | None = None
 ) -> int:
-    """Run the command line; returns the exit code (see the module docstring)."""
+    """Run the command line; returns the exit code (see the module docstring).
+
+    A Ctrl-C at any moment inside it -- parsing the arguments, importing what a command needs,
+    building, running -- ends with ``comanip: interrupted`` and exit 130, never a traceback.
+    """
+    err = stderr if stderr is not None else sys.stderr
+    try:
+        return _main(argv, stdout, err)
+    except KeyboardInterrupt:
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C while printing
+            print("comanip: interrupted", file=err)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: Sequence[str] | None, stdout: TextIO | None, err: TextIO) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     out = stdout if stdout is not None else sys.stdout
-    err = stderr if stderr is not None else sys.stderr
     parser = _parser()
     try:
         old_out, old_err = sys.stdout, sys.stderr
@@ -375,6 +505,8 @@ def main(
         return _COMMANDS[args.command](ctx)
     except ComanipError as exc:
         if ctx.debug:
+            import traceback
+
             traceback.print_exc(file=err)
         print(f"comanip: error: {_one_line(str(exc))}", file=err)
         return EXIT_CONFIG
@@ -389,7 +521,7 @@ def main(
             "(rerun with --debug for the traceback)",
             file=err,
         )
-        return 1
+        return EXIT_INTERNAL
 
 
 def _one_line(text: str) -> str:

@@ -13,6 +13,7 @@ __all__ = [
     "ConfigError",
     "DimensionError",
     "ModelError",
+    "ResultError",
     "SimulationDivergedError",
     "SingularityError",
 ]
@@ -24,6 +25,11 @@ class ComanipError(Exception):
 
 class ConfigError(ComanipError, ValueError):
     """A scenario, configuration value or start pose that cannot be used."""
+
+
+class ResultError(ComanipError, ValueError):
+    """A saved result folder that cannot be read: a missing or damaged file, an array of the
+    wrong shape or type, a malformed meta.json (the message names the file and the problem)."""
 
 
 class DimensionError(ComanipError, ValueError):

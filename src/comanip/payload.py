@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import null_space
 
 from comanip.errors import ConfigError, DimensionError, ModelError
 from comanip.rigid_body import RigidBodyInertia
@@ -309,6 +308,8 @@ def load_distribution(
 
 def internal_wrench_basis(payload: Payload, pose: ArrayLike) -> FloatArray:
     """An orthonormal basis of the internal wrenches (null space of W), shape (k N, k N - k)."""
+    from scipy.linalg import null_space  # imported here: scipy.linalg takes 0.3 s to import
+
     return np.asarray(null_space(grasp_map(payload, pose)))
 
 

@@ -13,8 +13,11 @@ part, the grasp-constraint residual, and the parameter estimates θ̂ of every b
     metrics.json    the metric contract below
     timeseries.csv  t, desired and actual pose, error, every robot's torques (header row)
 
-each atomically (temporary file in the same directory, then ``os.replace``); :func:`load_result`
-reads it back.
+as a whole: the files are written into a temporary sibling directory that then takes the
+directory's place (an earlier result there is replaced entirely, a failed save leaves it as it
+was). :func:`check_output_dir` checks before a run that a directory can take a result, and
+:func:`safe_folder_name` makes a scenario name a safe folder name. :func:`load_result` reads a
+result back, refusing a damaged folder with a one-line :class:`~comanip.errors.ResultError`.
 
 metrics.json (a contract other tools read; more keys may be added, none removed)::
 
@@ -64,13 +67,18 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import errno
 import io
 import json
 import math
 import os
 import platform
+import re
+import shutil
+import stat
 import sys
 import tempfile
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -78,18 +86,20 @@ from typing import IO, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from comanip.errors import ConfigError
+from comanip.errors import ConfigError, ResultError
 
 __all__ = [
     "AXES",
     "FILES",
     "SimResult",
     "axis_metrics",
+    "check_output_dir",
     "compute_metrics",
     "event_metrics",
     "format_event_table",
     "format_metric_table",
     "load_result",
+    "safe_folder_name",
     "save_result",
     "tracking_error",
     "versions",
@@ -703,11 +713,172 @@ def _csv_text(result: SimResult) -> str:
     return buf.getvalue()
 
 
+def safe_folder_name(name: str, default: str = "result") -> str:
+    """``name`` as one safe folder name: no path separators, no ``..``, no leading dot, no
+    control or shell-special characters, at most 100 characters (``"../../x"`` → ``"x"``,
+    ``"/etc"`` → ``"etc"``); ``default`` if nothing is left."""
+    kept = "".join(c if (c.isalnum() or c in "-_.+") and c.isprintable() else "_" for c in name)
+    kept = re.sub(r"\.{2,}", "_", kept)
+    kept = re.sub(r"_+", "_", kept).strip("._ ")
+    return kept[:100].rstrip("._ ") or default
+
+
+def _is_result_dir(path: Path) -> bool:
+    """Whether ``path`` is an empty directory or holds a comanip result (replacing it as a
+    whole then loses nothing else)."""
+    try:
+        entries = os.listdir(path)
+    except OSError:
+        return False
+    if not entries:
+        return True
+    meta = path / "meta.json"
+    try:
+        with meta.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return False
+    return b'"comanip-result"' in head
+
+
+def check_output_dir(
+    directory: str | os.PathLike[str], what: str = "--out", replace: bool = True
+) -> Path:
+    """Check, before a run, that a result can be written to ``directory``; nothing is created.
+
+    The directory may exist (an empty one or an earlier result, which a save replaces as a
+    whole) or not (its missing parents are created by the save). The deepest existing ancestor
+    must be a writable directory (tried by creating and removing a temporary directory in it),
+    and every name to be created must fit the file system's limits. With ``replace = False``
+    (a folder that files are added to, e.g. a comparison's figures) an existing directory may
+    hold anything.
+
+    Returns
+    -------
+    Path
+        The absolute directory.
+
+    Raises
+    ------
+    ConfigError
+        One line starting with ``what`` and the directory: an existing file; a path under a
+        file; a directory that holds something other than a comanip result; a name too long;
+        a read-only or unwritable place.
+    """
+    raw = os.fspath(directory)
+    label = f"{what} {raw}"
+    if not raw or "\x00" in raw:
+        raise ConfigError(f"{what} {raw!r}: not a usable directory name")
+    out = Path(os.path.abspath(raw))
+    ancestor = out
+    missing: list[str] = []
+    while True:
+        try:
+            st = os.stat(ancestor)
+        except FileNotFoundError:
+            missing.append(ancestor.name)
+            ancestor = ancestor.parent
+            continue
+        except NotADirectoryError:
+            ancestor = ancestor.parent
+            missing.clear()
+            continue
+        except OSError as exc:
+            if exc.errno == errno.ENAMETOOLONG:
+                raise ConfigError(f"{label}: name too long for the file system") from None
+            raise ConfigError(f"{label}: cannot use {ancestor}: {exc.strerror}") from None
+        break
+    if not stat.S_ISDIR(st.st_mode):
+        if ancestor == out:
+            raise ConfigError(f"{label}: exists and is not a directory")
+        raise ConfigError(f"{label}: {ancestor} is a file, not a directory")
+    if replace and ancestor == out and not _is_result_dir(out):
+        raise ConfigError(
+            f"{label}: exists and holds files that are not a comanip result (a run replaces "
+            "its output folder as a whole); choose another output directory"
+        )
+    try:
+        name_max = os.pathconf(ancestor, "PC_NAME_MAX")
+        path_max = os.pathconf(ancestor, "PC_PATH_MAX")
+    except (OSError, ValueError):  # pragma: no cover - not every platform has pathconf
+        name_max, path_max = 255, 4096
+    for part in missing:
+        if len(os.fsencode(part)) > name_max:
+            shown = part if len(part) <= 40 else f"{part[:37]}..."
+            raise ConfigError(
+                f"{what} {shown}: name too long ({len(os.fsencode(part))} bytes; the file "
+                f"system allows {name_max})"
+            )
+    # The longest file a save writes: <out>/figures/<figure>.<fmt> (about 40 characters).
+    if len(os.fsencode(str(out))) + 48 > path_max:
+        raise ConfigError(f"{label}: path too long ({len(os.fsencode(str(out)))} bytes)")
+    # A result folder is staged in a sibling directory, so the parent must take new entries.
+    probe_in = out.parent if ancestor == out and replace else ancestor
+    try:
+        probe = tempfile.mkdtemp(prefix=".comanip-probe-", dir=probe_in)
+        os.rmdir(probe)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigError(f"{label}: cannot write in {probe_in}: {reason}") from None
+    return out
+
+
 def save_result(result: SimResult, directory: str | os.PathLike[str]) -> Path:
-    """Write ``result`` into ``directory`` (created if needed): the files of :data:`FILES`,
-    each atomically. Returns the directory."""
+    """Write ``result`` into ``directory`` (parents created if needed): the files of
+    :data:`FILES`. Returns the directory.
+
+    The files are written into a temporary sibling directory which then takes the place of
+    ``directory``; an earlier result there is replaced as a whole (no stale file of an earlier
+    run remains), and a failed save leaves it untouched.
+
+    Raises
+    ------
+    OSError
+        If the files cannot be written (disk full, read-only, ...); nothing is left behind.
+    """
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".comanip-tmp-", dir=out.parent))
+    try:
+        _write_files(result, stage)
+        os.chmod(stage, 0o777 & ~_umask())
+        _swap_in(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return out
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
+def _swap_in(stage: Path, out: Path) -> None:
+    """Rename ``stage`` to ``out``, an existing ``out`` moved aside first and removed after."""
+    try:
+        os.rename(stage, out)  # out absent (or an empty directory)
+        return
+    except OSError as exc:
+        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR):
+            raise
+    old = Path(tempfile.mkdtemp(prefix=".comanip-old-", dir=out.parent))
+    os.rmdir(old)
+    os.rename(out, old)
+    try:
+        os.rename(stage, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    if old.is_dir() and not old.is_symlink():
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        old.unlink()
+
+
+def _write_files(result: SimResult, out: Path) -> None:
+    """The files of :data:`FILES` in ``out`` (an existing directory)."""
     arrays = _arrays(result)
 
     def write_npz(fh: IO[bytes]) -> None:
@@ -732,39 +903,214 @@ def save_result(result: SimResult, directory: str | os.PathLike[str]) -> Path:
     metrics = _json_safe(compute_metrics(result))
     _atomic_write(out / "metrics.json", _text_writer(json.dumps(metrics, indent=2) + "\n"))
     _atomic_write(out / "timeseries.csv", _text_writer(_csv_text(result)))
-    return out
 
 
-def _indexed(data: Mapping[str, FloatArray], name: str) -> tuple[FloatArray, ...]:
-    out = []
-    i = 0
-    while f"{name}_{i}" in data:
-        out.append(np.asarray(data[f"{name}_{i}"]))
-        i += 1
-    return tuple(out)
+def _indexed(data: Mapping[str, FloatArray], name: str, n: int) -> tuple[FloatArray, ...]:
+    return tuple(np.asarray(data[f"{name}_{i}"]) for i in range(n))
+
+
+MAX_META_BYTES = 64 * 1024 * 1024
+"""Largest meta.json read by :func:`load_result`."""
+
+# Arrays of every result: name -> (number of dimensions, the trailing sizes allowed or None).
+_ARRAYS: dict[str, tuple[int, tuple[int, ...] | None]] = {
+    "t": (1, None),
+    "X_d": (2, (4, 12)),
+    "X_o": (2, (4, 12)),
+    "V_d": (2, (4, 6)),
+    "V_o": (2, (4, 6)),
+    "error": (2, (4, 6)),
+    "grasp_wrenches": (3, (4, 6)),
+    "internal_wrenches": (3, (4, 6)),
+    "grasp_residual": (3, (4, 6)),
+    "theta_hat_object": (2, None),
+}
+_PER_ROBOT: dict[str, int] = {"q": 2, "zeta": 2, "tau": 2, "theta_hat_bodies": 3}
+
+# meta.json keys every result has, and their JSON types.
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "format": (str,),
+    "format_version": (int,),
+    "success": (bool,),
+    "message": (str,),
+    "wall_time_s": (int, float),
+    "controller": (str,),
+    "robot_names": (list,),
+    "n_robots": (int,),
+    "scenario": (dict,),
+}
+
+
+def _read_meta(path: Path) -> dict[str, Any]:
+    """meta.json of a result, its form checked (one ResultError line naming the file)."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_META_BYTES:
+            raise ResultError(f"{path}: too large ({size} bytes; at most {MAX_META_BYTES})")
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ResultError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    if not data.strip():
+        raise ResultError(f"{path}: empty file (not a comanip result)")
+    try:
+        meta = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ResultError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise ResultError(f"{path}: not valid JSON: nested too deeply") from None
+    except ValueError as exc:
+        raise ResultError(f"{path}: not valid JSON: {str(exc).split(';')[0]}") from None
+    if not isinstance(meta, dict):
+        raise ResultError(f"{path}: expected a JSON object, got {type(meta).__name__}")
+    if meta.get("format") != "comanip-result":
+        shown = repr(meta.get("format"))[:40]
+        raise ResultError(f"{path}: not a comanip result (format {shown})")
+    for key, types in _META_TYPES.items():
+        if key not in meta:
+            raise ResultError(f"{path}: missing key {key!r}")
+        value = meta[key]
+        if not isinstance(value, types) or (bool not in types and isinstance(value, bool)):
+            allowed = " or ".join(_JSON_NAMES[t] for t in types)
+            raise ResultError(
+                f"{path}: {key}: expected {allowed}, got {_JSON_NAMES.get(type(value), 'null')}"
+            )
+    if meta["format_version"] > FORMAT_VERSION or meta["format_version"] < 1:
+        raise ResultError(
+            f"{path}: format_version {meta['format_version']} is not supported (this comanip "
+            f"reads 1..{FORMAT_VERSION})"
+        )
+    if meta["n_robots"] < 0 or meta["n_robots"] > 10_000:
+        raise ResultError(f"{path}: n_robots: expected a count >= 0, got {meta['n_robots']}")
+    if not all(isinstance(n, str) for n in meta["robot_names"]):
+        raise ResultError(f"{path}: robot_names: expected an array of strings")
+    if not math.isfinite(float(meta["wall_time_s"])):
+        raise ResultError(f"{path}: wall_time_s: expected a finite number")
+    return meta
+
+
+_JSON_NAMES: dict[type, str] = {
+    str: "a string",
+    int: "an integer",
+    float: "a number",
+    bool: "a boolean",
+    list: "an array",
+    dict: "an object",
+}
+
+
+def _read_arrays(path: Path) -> dict[str, NDArray[Any]]:
+    """Every array of result.npz (never unpickling anything)."""
+    try:
+        if path.stat().st_size == 0:
+            raise ResultError(f"{path}: empty file (not an .npz archive)")
+        with np.load(path, allow_pickle=False) as npz:
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise ResultError(f"{path}: not an .npz archive (a single array)")
+            data: dict[str, NDArray[Any]] = {}
+            for k in npz.files:
+                try:
+                    data[k] = np.asarray(npz[k])
+                except ValueError as exc:
+                    if "pickle" in str(exc) or "Object arrays" in str(exc):
+                        raise ResultError(
+                            f"{path}: array {k!r} holds Python objects (refused: loading it "
+                            "would run code)"
+                        ) from None
+                    raise
+    except ResultError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        if isinstance(exc, ValueError) and "pickle" in str(exc):
+            reason = "not an .npz archive (pickled data, refused)"
+        elif isinstance(exc, zipfile.BadZipFile | EOFError):
+            reason = f"damaged or truncated .npz archive ({exc})"
+        else:
+            reason = f"{type(exc).__name__}: {str(exc).split(';')[0]}"
+        raise ResultError(f"{path}: cannot be read: {reason}") from None
+    return data
+
+
+def _check_arrays(path: Path, data: Mapping[str, NDArray[Any]], n_robots: int) -> None:
+    """Names, types and shapes of a result's arrays (one ResultError naming the array)."""
+    for name, arr in data.items():
+        if arr.dtype.kind not in "fiub":
+            raise ResultError(f"{path}: array {name!r} has dtype {arr.dtype} (expected numbers)")
+    for name in (*_ARRAYS, *(f"{p}_{i}" for p in _PER_ROBOT for i in range(n_robots))):
+        if name not in data:
+            raise ResultError(f"{path}: missing array {name!r}")
+        if data[name].dtype.kind != "f":
+            raise ResultError(
+                f"{path}: array {name!r} has dtype {data[name].dtype} (expected float)"
+            )
+    t = data["t"]
+    n = t.shape[0] if t.ndim == 1 else -1
+    if t.ndim != 1:
+        raise ResultError(f"{path}: array 't' has shape {t.shape} (expected (n,))")
+    if n and not np.all(np.isfinite(t)):
+        raise ResultError(f"{path}: array 't' holds non-finite times")
+    if n > 1 and not np.all(np.diff(t) > 0.0):
+        raise ResultError(f"{path}: array 't' is not increasing")
+    expected: dict[str, tuple[int, tuple[int, ...] | None]] = {
+        **_ARRAYS,
+        **{f"{p}_{i}": (nd, None) for p, nd in _PER_ROBOT.items() for i in range(n_robots)},
+    }
+    for name, (ndim, last) in expected.items():
+        a = data[name]
+        ok = a.ndim == ndim and a.shape[0] == n and (last is None or a.shape[-1] in last)
+        if ok and ndim == 3 and name in _ARRAYS:
+            ok = a.shape[1] == n_robots
+        if not ok:
+            want = (
+                "n",
+                *(["N"] if ndim == 3 else []),
+                *([f"{'|'.join(map(str, last))}"] if last else ["m"] * (ndim - 1)),
+            )
+            raise ResultError(
+                f"{path}: array {name!r} has shape {a.shape} (expected ({', '.join(want)}) "
+                f"with n = {n} samples, N = {n_robots} robots)"
+            )
+    k = data["V_o"].shape[1]
+    for name in ("V_d", "error", "grasp_wrenches", "internal_wrenches", "grasp_residual"):
+        if data[name].shape[-1] != k:
+            raise ResultError(
+                f"{path}: array {name!r} has shape {data[name].shape}, inconsistent with "
+                f"V_o {data['V_o'].shape}"
+            )
+    if data["X_o"].shape[1] != (4 if k == 4 else 12) or data["X_d"].shape != data["X_o"].shape:
+        raise ResultError(
+            f"{path}: poses X_d {data['X_d'].shape} / X_o {data['X_o'].shape} do not match the "
+            f"velocities' task dimension {k}"
+        )
+    for i in range(n_robots):
+        if data[f"tau_{i}"].shape != data[f"zeta_{i}"].shape:
+            raise ResultError(
+                f"{path}: array 'tau_{i}' has shape {data[f'tau_{i}'].shape} (expected that of "
+                f"zeta_{i}, {data[f'zeta_{i}'].shape})"
+            )
 
 
 def load_result(directory: str | os.PathLike[str]) -> SimResult:
-    """Read a directory written by :func:`save_result`.
+    """Read a directory written by :func:`save_result`, checking what it reads.
 
     Raises
     ------
-    ConfigError
-        If the directory does not hold a result (names the missing file) or a file is not
-        readable as one.
+    ResultError
+        One line naming the file and the problem: the directory does not hold a result (the
+        missing file), result.npz is empty, truncated, not an archive, holds object arrays
+        (never unpickled), misses an array or has one of the wrong shape or type; meta.json is
+        not JSON, not an object, misses a key or has one of the wrong type.
     """
     d = Path(directory)
+    if not d.is_dir():
+        what = "no such directory" if not d.exists() else "not a directory"
+        raise ResultError(f"{d}: not a comanip result directory ({what})")
     for name in ("result.npz", "meta.json"):
         if not (d / name).is_file():
-            raise ConfigError(f"{d}: not a comanip result directory (missing {name})")
-    try:
-        meta = json.loads((d / "meta.json").read_text(encoding="utf-8"))
-        with np.load(d / "result.npz", allow_pickle=False) as npz:
-            data = {k: np.asarray(npz[k]) for k in npz.files}
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{d}: cannot read the result: {exc}") from exc
-    if meta.get("format") != "comanip-result":
-        raise ConfigError(f"{d}/meta.json: not a comanip result (format {meta.get('format')!r})")
+            raise ResultError(f"{d}: not a comanip result directory (missing {name})")
+    meta = _read_meta(d / "meta.json")
+    data = _read_arrays(d / "result.npz")
+    n_robots = int(meta["n_robots"])
+    _check_arrays(d / "result.npz", data, n_robots)
     extras = {k[len("extra__") :]: v for k, v in data.items() if k.startswith("extra__")}
     known = {
         "success",
@@ -785,20 +1131,20 @@ def load_result(directory: str | os.PathLike[str]) -> SimResult:
         X_o=data["X_o"],
         V_o=data["V_o"],
         error=data["error"],
-        q=_indexed(data, "q"),
-        zeta=_indexed(data, "zeta"),
-        tau=_indexed(data, "tau"),
+        q=_indexed(data, "q", n_robots),
+        zeta=_indexed(data, "zeta", n_robots),
+        tau=_indexed(data, "tau", n_robots),
         grasp_wrenches=data["grasp_wrenches"],
         internal_wrenches=data["internal_wrenches"],
         grasp_residual=data["grasp_residual"],
         theta_hat_object=data["theta_hat_object"],
-        theta_hat_bodies=_indexed(data, "theta_hat_bodies"),
-        success=bool(meta.get("success", False)),
-        message=str(meta.get("message", "")),
-        wall_time_s=float(meta.get("wall_time_s", 0.0)),
-        controller=str(meta.get("controller", "")),
-        robot_names=tuple(meta.get("robot_names", ())),
-        scenario=dict(meta.get("scenario", {})),
+        theta_hat_bodies=_indexed(data, "theta_hat_bodies", n_robots),
+        success=bool(meta["success"]),
+        message=str(meta["message"]),
+        wall_time_s=float(meta["wall_time_s"]),
+        controller=str(meta["controller"]),
+        robot_names=tuple(meta["robot_names"]),
+        scenario=dict(meta["scenario"]),
         extras=extras,
         meta={k: v for k, v in meta.items() if k not in known},
     )

@@ -21,6 +21,7 @@ import copy
 import itertools
 import json
 import re
+import stat
 import tomllib
 from collections.abc import Iterable, Mapping
 from importlib import resources
@@ -72,26 +73,178 @@ def builtin_scenarios() -> dict[str, str]:
     return out
 
 
-def read_raw(source: str | Path) -> tuple[dict[str, Any], str]:
-    """The raw table of a scenario file (TOML, or JSON as written in meta.json) or of a built-in
-    scenario, and a label for messages.
+MAX_SCENARIO_BYTES = 256 * 1024
+"""Largest scenario file read (bytes); a larger file is refused before it is read. The built-in
+scenarios hold under 10 KB; TOML parsing costs up to about 2 µs per byte, so this keeps the
+refusal (or acceptance) of any file well under a second."""
 
-    ``source`` is a path to an existing file, or the name of a built-in scenario.
+MAX_NESTING = 32
+"""Deepest nesting of arrays and tables in a scenario (the format itself needs fewer than 8)."""
+
+
+def _decode(data: bytes, label: str) -> str:
+    """UTF-8 text of a file's bytes. A UTF-8 byte-order mark is accepted and stripped (editors
+    on Windows write one); UTF-16/32 files and bytes that are not UTF-8 are refused with the
+    position of the first bad byte."""
+    if data.startswith((b"\xff\xfe\x00\x00", b"\x00\x00\xfe\xff")):
+        raise ConfigError(
+            f"{label}: the file is UTF-32 encoded (byte-order mark); save it as UTF-8"
+        )
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(
+            f"{label}: the file is UTF-16 encoded (byte-order mark); save it as UTF-8"
+        )
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    if b"\x00" in data:
+        line = data.count(b"\n", 0, data.index(b"\x00")) + 1
+        raise ConfigError(
+            f"{label}: not a UTF-8 text file: NUL byte at line {line} "
+            "(UTF-16 without a byte-order mark, or a binary file?); save it as UTF-8"
+        )
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ConfigError(
+            f"{label}: not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line}, column "
+            f"{column} cannot be decoded ({exc.reason}); save the file as UTF-8"
+        ) from None
+
+
+def _read_file(path: Path) -> str:
+    """The text of a scenario file, its size checked before it is read.
 
     Raises
     ------
     ConfigError
-        If the file does not exist and no built-in scenario has that name, or it is not valid
-        TOML/JSON (with the parser's line and column).
+        If it is not a regular file, cannot be read, is larger than :data:`MAX_SCENARIO_BYTES`
+        or is not UTF-8 text; one line naming the file.
+    """
+    label = str(path)
+    try:
+        st = path.stat()
+        if stat.S_ISDIR(st.st_mode):
+            raise ConfigError(f"{label}: is a directory, not a scenario file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"{label}: not a regular file (a scenario is a TOML or JSON file)")
+        if st.st_size > MAX_SCENARIO_BYTES:
+            raise ConfigError(
+                f"{label}: file too large ({st.st_size} bytes; a scenario file may hold at most "
+                f"{MAX_SCENARIO_BYTES} bytes)"
+            )
+        with path.open("rb") as fh:
+            data = fh.read(MAX_SCENARIO_BYTES + 1)
+    except PermissionError:
+        raise ConfigError(f"{label}: cannot read the file: permission denied") from None
+    except OSError as exc:
+        raise ConfigError(
+            f"{label}: cannot read the file: {exc.strerror or type(exc).__name__}"
+        ) from None
+    if len(data) > MAX_SCENARIO_BYTES:  # it grew since stat()
+        raise ConfigError(
+            f"{label}: file too large (more than {MAX_SCENARIO_BYTES} bytes, the limit)"
+        )
+    return _decode(data, label)
+
+
+# A dotted key of more than MAX_NESTING parts (bare or quoted); the TOML parser's time grows
+# with the square of a dotted key's length, so such keys are refused before parsing.
+_LONG_DOTTED_KEY = re.compile(
+    rf"(?:(?:[A-Za-z0-9_-]+|\"[^\"\n]*\"|'[^'\n]*')[ \t]*\.[ \t]*){{{MAX_NESTING}}}"
+)
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object's pairs as a dict, a repeated key refused (TOML refuses them too)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def _parse_text(text: str, label: str, json_form: bool) -> Any:
+    """TOML (or JSON) text to plain values; every parser failure is one ConfigError line."""
+    fmt = "JSON" if json_form else "TOML"
+    long_key = None if json_form else _LONG_DOTTED_KEY.search(text)
+    if long_key is not None:
+        line = text.count("\n", 0, long_key.start()) + 1
+        raise ConfigError(
+            f"{label}: line {line}: a dotted key of more than {MAX_NESTING} parts (tables nested "
+            f"at most {MAX_NESTING} levels deep)"
+        )
+    try:
+        if json_form:
+            return json.loads(text, object_pairs_hook=_no_duplicates)
+        return tomllib.loads(text)
+    except RecursionError:
+        raise ConfigError(
+            f"{label}: not valid {fmt}: arrays or tables nested too deeply "
+            f"(at most {MAX_NESTING} levels)"
+        ) from None
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{label}: not valid {fmt}: {exc}") from None
+    except ValueError as exc:  # an integer of thousands of digits, a duplicate JSON key
+        raise ConfigError(f"{label}: not valid {fmt}: {str(exc).split(';')[0]}") from None
+
+
+def check_nesting(raw: Any, label: str, limit: int = MAX_NESTING) -> None:
+    """Refuse arrays/tables nested deeper than ``limit`` (without recursion, so any depth is
+    checked in linear time).
+
+    Raises
+    ------
+    ConfigError
+        Naming the key path where the limit is passed.
+    """
+    stack: list[tuple[Any, str, int]] = [(raw, "", 0)]
+    while stack:
+        node, path, depth = stack.pop()
+        if isinstance(node, dict | list) and depth > limit:
+            shown = path if len(path) <= 80 else f"{path[:77]}..."
+            raise ConfigError(
+                f"{label}: {shown or 'the top level'}: arrays or tables nested more than "
+                f"{limit} levels deep"
+            )
+        if isinstance(node, dict):
+            stack.extend((v, f"{path}.{k}".lstrip("."), depth + 1) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, f"{path}[{i}]", depth + 1) for i, v in enumerate(node))
+
+
+def read_raw(source: str | Path) -> tuple[dict[str, Any], str]:
+    """The raw table of a scenario file (TOML, or JSON as written in meta.json) or of a built-in
+    scenario, and a label for messages.
+
+    ``source`` is a path to an existing file, or the name of a built-in scenario. A file must be
+    UTF-8 text (a UTF-8 byte-order mark is accepted and ignored) of at most
+    :data:`MAX_SCENARIO_BYTES` bytes (checked before reading), with arrays and tables nested at
+    most :data:`MAX_NESTING` levels deep.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file: it does not exist and no built-in scenario has that name; it is
+        a directory, unreadable (permission), too large, not UTF-8 (UTF-16, binary), not valid
+        TOML/JSON (with the parser's line and column), or nested too deeply.
     """
     path = Path(source)
-    if path.is_file():
-        text = path.read_text(encoding="utf-8")
+    if "\x00" in str(source):
+        raise ConfigError(f"{str(source)!r}: a file name cannot hold a NUL character")
+    try:
+        present = path.exists() or path.is_symlink()
+    except OSError:  # e.g. a name too long for the file system: _read_file says so
+        present = True
+    if present:
+        text = _read_file(path)
         label = str(path)
     else:
         name = str(source)
         entry = resources.files(_BUILTIN_PACKAGE).joinpath(f"{name}.toml")
-        if path.suffix or not entry.is_file():
+        if path.suffix or "/" in name or "\\" in name or not entry.is_file():
             known = ", ".join(builtin_scenarios())
             raise ConfigError(
                 f"{source}: no such scenario file, and not a built-in scenario (built-in: {known})"
@@ -99,23 +252,18 @@ def read_raw(source: str | Path) -> tuple[dict[str, Any], str]:
         text = entry.read_text(encoding="utf-8")
         label = name
         path = Path(f"{name}.toml")
-    try:
-        if path.suffix == ".json":
-            raw = json.loads(text)
-            # A meta.json of a saved result holds the scenario under "scenario".
-            if isinstance(raw, dict) and raw.get("format") == "comanip-result":
-                raw = raw.get("scenario", {})
-        else:
-            raw = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{label}: not valid {path.suffix[1:].upper() or 'TOML'}: {exc}") from exc
+    raw = _parse_text(text, label, path.suffix == ".json")
+    # A meta.json of a saved result holds the scenario under "scenario".
+    if path.suffix == ".json" and isinstance(raw, dict) and raw.get("format") == "comanip-result":
+        raw = raw.get("scenario", {})
     if not isinstance(raw, dict):
         raise ConfigError(f"{label}: expected a table at the top level, got {show(raw)}")
+    check_nesting(raw, label)
     return raw, label
 
 
 # An override path: dotted names, each optionally indexed, e.g. robots[1].heading.
-_SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
+_SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d{1,9}\])*)$")
 
 
 def _segments(path: str) -> list[str | int]:
@@ -152,6 +300,13 @@ def parse_override(text: str) -> tuple[str, Any]:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value.strip()
+    except RecursionError:
+        raise ConfigError(
+            f"--set {key}: arrays or tables nested too deeply (at most {MAX_NESTING} levels)"
+        ) from None
+    except ValueError as exc:  # an integer of thousands of digits
+        raise ConfigError(f"--set {key}: cannot read the value: {str(exc).split(';')[0]}") from None
+    check_nesting(parsed, f"--set {key}", MAX_NESTING - key.count(".") - key.count("[") - 1)
     return key, parsed
 
 
@@ -218,6 +373,7 @@ def load_scenario(source: str | Path, overrides: Iterable[str] = ()) -> Scenario
     """
     raw, label = read_raw(source)
     raw = apply_overrides(raw, overrides)
+    _check_counts(raw, label)
     if "scenario" in raw and isinstance(raw["scenario"], dict) and "name" not in raw["scenario"]:
         # A file without a name is named after itself.
         raw["scenario"]["name"] = Path(label).stem
@@ -225,6 +381,39 @@ def load_scenario(source: str | Path, overrides: Iterable[str] = ()) -> Scenario
         return parse_scenario(raw)
     except ConfigError as exc:
         raise ConfigError(f"{label}: {exc}") from exc
+    except (ArithmeticError, RecursionError, ValueError, TypeError) as exc:
+        # A value the schema let through but could not handle (e.g. an overflow in a check).
+        raise ConfigError(
+            f"{label}: cannot be used: {type(exc).__name__}: {str(exc).split(';')[0]}"
+        ) from exc
+
+
+def _check_counts(raw: Mapping[str, Any], label: str) -> None:
+    """Refuse more robots, grasps or joints than a run may have before the schema reads them
+    (reading thousands of robot tables alone takes a second)."""
+    from comanip.scenario.build import MAX_JOINTS, MAX_ROBOTS
+
+    robots = raw.get("robots")
+    if isinstance(robots, list):
+        if len(robots) > MAX_ROBOTS:
+            raise ConfigError(
+                f"{label}: robots: {len(robots)} robots; at most {MAX_ROBOTS} are allowed"
+            )
+        for i, r in enumerate(robots):
+            desc = r.get("description") if isinstance(r, dict) else None
+            joints = desc.get("joints") if isinstance(desc, dict) else None
+            if isinstance(joints, list) and len(joints) > MAX_JOINTS:
+                raise ConfigError(
+                    f"{label}: robots[{i}].description.joints: {len(joints)} joints; at most "
+                    f"{MAX_JOINTS} are allowed"
+                )
+    payload = raw.get("payload")
+    grasps = payload.get("grasps") if isinstance(payload, dict) else None
+    if isinstance(grasps, list) and len(grasps) > MAX_ROBOTS:
+        raise ConfigError(
+            f"{label}: payload.grasps: {len(grasps)} grasps; at most {MAX_ROBOTS} are allowed "
+            "(one per robot)"
+        )
 
 
 def with_controller(sc: Scenario, name: str) -> tuple[Scenario, list[str]]:

@@ -13,17 +13,19 @@ path of the scenario value that caused it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import math
 import re
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from comanip.errors import ComanipError, ConfigError, ModelError
 from comanip.payload import Grasp, Payload, circular_grasps, grasp_poses, grasp_velocities
-from comanip.plant import Plant, PlantState
 from comanip.rigid_body import RigidBodyInertia
 from comanip.robots.assembly import assemble_robot
 from comanip.robots.description import (
@@ -49,7 +51,34 @@ from comanip.scenario.model import (
 from comanip.spatial import axis_angle, rot_x, rot_y, rot_z
 from comanip.trajectories import Hold, PiecewiseQuintic, QuinticSinusoid, Trajectory
 
-__all__ = ["BuiltScenario", "build", "build_payload", "build_robot", "build_trajectory"]
+if TYPE_CHECKING:  # the plant module imports Pinocchio: only a run needs it
+    from comanip.plant import Plant, PlantState
+
+__all__ = [
+    "MAX_CONTROL_STEPS",
+    "MAX_JOINTS",
+    "MAX_PLANT_STEPS",
+    "MAX_ROBOTS",
+    "BuiltScenario",
+    "build",
+    "build_payload",
+    "build_plant",
+    "build_robot",
+    "build_trajectory",
+]
+
+MAX_CONTROL_STEPS = 100_000_000
+"""Most control steps in one run (28 h at 1 ms): a longer run is refused before it starts."""
+
+MAX_PLANT_STEPS = 1_000_000_000
+"""Most plant integration steps in one run (control steps times plant steps per control step)."""
+
+MAX_ROBOTS = 64
+"""Most robots in one scenario (the built-ins have up to 6); more are refused before any is
+built (building and assembling thousands would take many seconds)."""
+
+MAX_JOINTS = 32
+"""Most arm joints of an explicitly described robot."""
 
 FloatArray = NDArray[np.float64]
 
@@ -163,6 +192,11 @@ def _initial_pose(spec: PayloadSpec) -> FloatArray:
 class BuiltScenario:
     """Everything a run needs, built from a resolved scenario.
 
+    The plant (Pinocchio models) and the initial state are built on first access of
+    :attr:`plant` or :attr:`initial_state`, so that checking a scenario (``comanip validate``)
+    does not load Pinocchio; the start pose itself is checked by :func:`build` (inverse
+    kinematics, pure numpy).
+
     Attributes
     ----------
     scenario : Scenario
@@ -170,9 +204,8 @@ class BuiltScenario:
     robots : tuple of MobileManipulator
     payload : Payload
     trajectory : Trajectory
-    plant : Plant
-    initial_state : PlantState
-        Robots assembled on the object's initial pose, velocities consistent with V_o(0).
+    start_configurations : tuple of ndarray
+        Per robot ``(x, y, heading, q_1..n)`` assembled on the object's initial pose.
     controller_options : dict
         What ``comanip.control.CONTROLLERS[name]`` receives as options: the scenario's
         ``[controller]`` options, ``period`` from ``scenario.control_period`` and ``estimates``
@@ -181,17 +214,44 @@ class BuiltScenario:
         The true parameter vectors (for the controller's initial estimates and the oracle).
     estimates : (BodyEstimate, tuple of tuple of BodyEstimate)
         DESIGN §5's estimates and bounds from ``[estimates]`` (recorded with the result).
+    plant : Plant
+        The simulated plant (built on first access).
+    initial_state : PlantState
+        Robots assembled on the object's initial pose, velocities consistent with V_o(0) (built
+        on first access, with the plant).
     """
 
     scenario: Scenario
     robots: tuple[MobileManipulator, ...]
     payload: Payload
     trajectory: Trajectory
-    plant: Plant
-    initial_state: PlantState
+    start_configurations: tuple[FloatArray, ...]
     controller_options: dict[str, Any]
     truth: Any
     estimates: Any
+
+    @functools.cached_property
+    def plant(self) -> Plant:
+        """The simulated plant (:func:`build_plant`), built once on first access."""
+        return build_plant(self.scenario, self.robots, self.payload)
+
+    @functools.cached_property
+    def initial_state(self) -> PlantState:
+        """The plant's initial state (robots at :attr:`start_configurations`, velocities
+        consistent with the object's initial velocity), built once on first access."""
+        sc = self.scenario
+        plant = self.plant
+        X0 = _initial_pose(sc.payload)
+        V0 = np.array(sc.payload.initial_velocity or (0.0,) * sc.payload.task_dim, dtype=float)
+        qs = self.start_configurations
+        with _absurd("payload.initial_velocity"):
+            zs = _robot_velocities(plant, self.payload, qs, X0, V0)
+        try:
+            # A robot with robots[i].attached = false stands assembled at its grasp pose, the
+            # grasp open (it is driven alongside and may join with an attach event).
+            return plant.initial_state(qs, X0, zs, V0, attached=[r.attached for r in sc.robots])
+        except ComanipError as exc:  # pragma: no cover - assembly already verified the grasps
+            raise ConfigError(f"payload.initial_pose: {exc}") from exc
 
     @property
     def controller_name(self) -> str:
@@ -255,74 +315,174 @@ def _robot_velocities(
     )
 
 
-def build(sc: Scenario) -> BuiltScenario:
-    """Build a run from a resolved scenario.
+@contextlib.contextmanager
+def _absurd(key: str) -> Iterator[None]:
+    """Turn what numerics raise on absurd-but-parsed values (an overflow, a singular or
+    non-convergent linear algebra, too deep a recursion) into a ConfigError naming ``key``."""
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            yield
+    except ComanipError:
+        raise
+    except (ArithmeticError, ValueError, RecursionError, MemoryError) as exc:
+        what = str(exc).split(";")[0] or type(exc).__name__
+        raise ConfigError(
+            f"{key}: cannot be built from these values ({type(exc).__name__}: {what}); "
+            "check them for absurd magnitudes"
+        ) from exc
+
+
+def _check_step_counts(sc: Scenario) -> None:
+    """Refuse a run of more than :data:`MAX_CONTROL_STEPS` control steps or
+    :data:`MAX_PLANT_STEPS` plant steps (e.g. ``duration = 1e308``, ``control_period =
+    1e-300``), before anything else is built."""
+    run = sc.scenario
+    ratio = run.duration / run.control_period
+    if not (math.isfinite(ratio) and ratio <= MAX_CONTROL_STEPS):
+        raise ConfigError(
+            f"scenario.duration: {run.duration:g} s at a control period of "
+            f"{run.control_period:g} s is {ratio:.3g} control steps; at most "
+            f"{MAX_CONTROL_STEPS:.0e} are allowed"
+        )
+    h = run.control_period if run.plant_step is None else run.plant_step
+    per = run.control_period / h
+    if not (math.isfinite(per) and ratio * per <= MAX_PLANT_STEPS):
+        raise ConfigError(
+            f"scenario.plant_step: {h:g} s gives {ratio * per:.3g} plant steps over the run; at "
+            f"most {MAX_PLANT_STEPS:.0e} are allowed"
+        )
+
+
+def _check_sizes(sc: Scenario) -> None:
+    """Refuse more than :data:`MAX_ROBOTS` robots or :data:`MAX_JOINTS` joints per robot."""
+    if len(sc.robots) > MAX_ROBOTS:
+        raise ConfigError(f"robots: {len(sc.robots)} robots; at most {MAX_ROBOTS} are allowed")
+    for i, r in enumerate(sc.robots):
+        if r.description is not None and len(r.description.joints) > MAX_JOINTS:
+            raise ConfigError(
+                f"robots[{i}].description.joints: {len(r.description.joints)} joints; at most "
+                f"{MAX_JOINTS} are allowed"
+            )
+
+
+def _check_plant_options(
+    sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload
+) -> None:
+    """The plant's own option checks, made here without building it (no Pinocchio), so that
+    ``comanip validate`` refuses what the plant would."""
+    if payload.task_dim != 4:
+        raise ConfigError(
+            f"payload.task_dim: {payload.task_dim}: the plant implements only the 4-DoF task "
+            "(x, y, z, yaw); the 6-DoF payload is not available"
+        )
+    if len(robots) != payload.n_grasps:
+        raise ConfigError(
+            f"plant: robots: {len(robots)} given but the payload has {payload.n_grasps} grasps; "
+            "one robot per grasp is required"
+        )
+    p = sc.plant
+    if not math.isfinite(p.gravity):
+        raise ConfigError(f"plant.gravity: must be finite, got {p.gravity}")
+    if p.baumgarte is not None and not all(math.isfinite(g) and g >= 0.0 for g in p.baumgarte):
+        raise ConfigError(f"plant.baumgarte: must be finite and >= 0, got {list(p.baumgarte)}")
+    if p.singularity_tolerance is not None and not 0.0 < p.singularity_tolerance < 1.0:
+        raise ConfigError(
+            f"plant: singularity_tolerance must be in (0, 1), got {p.singularity_tolerance}"
+        )
+
+
+def build_plant(sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload) -> Plant:
+    """The simulated plant of a scenario (imports Pinocchio).
 
     Raises
     ------
     ConfigError
-        If a robot, the payload, the trajectory, the plant or the estimates cannot be built, or
-        the start pose is unreachable (a robot cannot be assembled on the object's initial pose
-        at its heading); the message starts with the offending key.
+        If the plant refuses an option (``plant.*``) or the payload (``payload.task_dim``).
     """
-    robots = tuple(build_robot(r, i) for i, r in enumerate(sc.robots))
-    payload = build_payload(sc.payload)
-    trajectory = build_trajectory(sc.trajectory)
-    X0 = _initial_pose(sc.payload)
-    V0 = np.array(sc.payload.initial_velocity or (0.0,) * sc.payload.task_dim, dtype=float)
-    if not np.all(np.isfinite(X0)):  # pragma: no cover - the schema refuses non-finite values
-        raise ConfigError(f"payload.initial_pose: must be finite, got {X0.tolist()}")
-    targets = grasp_poses(payload, X0)
-    q0 = []
-    for i, (robot, spec) in enumerate(zip(robots, sc.robots, strict=True)):
-        try:
-            q0.append(assemble_robot(robot, targets[i], spec.heading, i))
-        except ConfigError as exc:
-            raise ConfigError(
-                f"robots[{i}]: unreachable start (payload.initial_pose "
-                f"{np.round(X0, 6).tolist()}, heading {spec.heading:g}): {exc}"
-            ) from exc
+    from comanip.plant import Plant
+
     kwargs: dict[str, Any] = {"gravity": sc.plant.gravity}
     if sc.plant.baumgarte is not None:
         kwargs["baumgarte"] = tuple(sc.plant.baumgarte)
     if sc.plant.singularity_tolerance is not None:
         kwargs["singularity_tolerance"] = sc.plant.singularity_tolerance
     try:
-        plant = Plant(robots, payload, **kwargs)
+        with _absurd("plant"):
+            return Plant(robots, payload, **kwargs)
     except ModelError as exc:
         raise ConfigError(f"payload.task_dim: {exc}") from exc
     except ConfigError as exc:
+        if str(exc).startswith(("plant", "payload")):
+            raise
         raise ConfigError(f"plant: {exc}") from exc
-    qs = tuple(q0)
-    zs = _robot_velocities(plant, payload, qs, X0, V0)
-    try:
-        # A robot with robots[i].attached = false stands assembled at its grasp pose, the grasp
-        # open (it is driven alongside and may join with an attach event).
-        state = plant.initial_state(qs, X0, zs, V0, attached=[r.attached for r in sc.robots])
-    except ComanipError as exc:  # pragma: no cover - assembly already verified the grasps
-        raise ConfigError(f"payload.initial_pose: {exc}") from exc
+
+
+def build(sc: Scenario) -> BuiltScenario:
+    """Build a run from a resolved scenario (the plant is built on first use, see
+    :class:`BuiltScenario`).
+
+    Raises
+    ------
+    ConfigError
+        If the run has too many steps, a robot, the payload, the trajectory, the plant options,
+        the estimates or the controller cannot be built, or the start pose is unreachable (a
+        robot cannot be assembled on the object's initial pose at its heading); the message
+        starts with the offending key. Numeric failures on absurd values (overflow, linear
+        algebra) are ConfigErrors too.
+    """
+    _check_step_counts(sc)
+    _check_sizes(sc)
+    robots = []
+    for i, r in enumerate(sc.robots):
+        with _absurd(f"robots[{i}]"):
+            robots.append(build_robot(r, i))
+    with _absurd("payload"):
+        payload = build_payload(sc.payload)
+    with _absurd("trajectory"):
+        trajectory = build_trajectory(sc.trajectory)
+    with _absurd("payload.initial_pose"):
+        X0 = _initial_pose(sc.payload)
+    if not np.all(np.isfinite(X0)):
+        raise ConfigError(f"payload.initial_pose: must be finite, got {X0.tolist()}")
+    with _absurd("payload.initial_pose"):
+        targets = grasp_poses(payload, X0)
+    q0 = []
+    for i, (robot, spec) in enumerate(zip(robots, sc.robots, strict=True)):
+        try:
+            with _absurd(f"robots[{i}]"):
+                q0.append(assemble_robot(robot, targets[i], spec.heading, i))
+        except ConfigError as exc:
+            raise ConfigError(
+                f"robots[{i}]: unreachable start (payload.initial_pose "
+                f"{np.round(X0, 6).tolist()}, heading {spec.heading:g}): {exc}"
+            ) from exc
+    _check_plant_options(sc, tuple(robots), payload)
     from comanip import control
 
     est = sc.estimates
-    truth = control.TruthEstimates.from_models(robots, payload)
+    with _absurd("estimates"):
+        truth = control.TruthEstimates.from_models(tuple(robots), payload)
     try:
-        estimates = control.estimates_from_truth(
-            truth, est.initial_factor, est.rho, est.low, est.high, est.margin
-        )
+        with _absurd("estimates"):
+            estimates = control.estimates_from_truth(
+                truth, est.initial_factor, est.rho, est.low, est.high, est.margin
+            )
     except ConfigError as exc:
+        if str(exc).startswith("estimates"):
+            raise
         raise ConfigError(f"estimates: {exc}") from exc
     built = BuiltScenario(
         sc,
-        robots,
+        tuple(robots),
         payload,
         trajectory,
-        plant,
-        state,
+        tuple(q0),
         _controller_options(sc, estimates),
         truth,
         estimates,
     )
     # Build one controller now so that an option it refuses is a configuration error before
     # any run (and `comanip validate` reports it).
-    built.make_controller()
+    with _absurd("controller"):
+        built.make_controller()
     return built
