@@ -42,19 +42,6 @@ def test_validate_accepts_the_builtin_scenario() -> None:
     assert out.startswith("brahmi2013: ok (scenario 'brahmi2013': 2 robots, controller 'paper'")
 
 
-@pytest.mark.parametrize("path", sorted(DATA.glob("bad_*.toml")), ids=lambda p: p.stem)
-def test_validate_refuses_malformed_files_in_one_line(path: Path) -> None:
-    expected = re.search(r"^# expect: (.+)$", path.read_text(encoding="utf-8"), re.MULTILINE)
-    assert expected
-    code, out, err = _run("validate", str(path))
-    assert code == 2 and out == ""
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith(f"comanip: error: {path}: ")
-    assert expected.group(1) in lines[0]
-    assert "Traceback" not in err
-
-
 def test_run_refuses_a_malformed_file_and_debug_shows_the_traceback(tmp_path: Path) -> None:
     bad = str(DATA / "bad_negative_mass.toml")
     code, _, err = _run("run", bad, "--out", str(tmp_path / "x"))

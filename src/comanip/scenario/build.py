@@ -365,6 +365,35 @@ def _check_sizes(sc: Scenario) -> None:
             )
 
 
+def _check_event_sequence(sc: Scenario) -> None:
+    """Refuse a release of a robot that has already let go, or an attach of one that holds its
+    grasp, following the events in time order from ``robots[i].attached``."""
+    held = [r.attached for r in sc.robots]
+    last: dict[int, tuple[int, float]] = {}
+    order = sorted(range(len(sc.events)), key=lambda k: float(sc.events[k].time))
+    for k in order:
+        ev = sc.events[k]
+        robot = getattr(ev, "robot", None)
+        if ev.kind not in ("release", "attach") or not isinstance(robot, int):
+            continue
+        if not 0 <= robot < len(held):  # pragma: no cover - the schema checks the index
+            continue
+        want = ev.kind == "release"
+        if held[robot] != want:
+            if robot in last:
+                j, t = last[robot]
+                why = f"by events[{j}] at t = {t:g} s"
+            else:
+                why = "from the start (robots[i].attached)"
+            state = "released" if want else "attached"
+            raise ConfigError(
+                f"events[{k}]: robots[{robot}] is already {state} at t = {float(ev.time):g} s "
+                f"({why}); a {ev.kind} needs it {'attached' if want else 'released'}"
+            )
+        held[robot] = not want
+        last[robot] = (k, float(ev.time))
+
+
 def _check_plant_options(
     sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload
 ) -> None:
@@ -432,6 +461,7 @@ def build(sc: Scenario) -> BuiltScenario:
     """
     _check_step_counts(sc)
     _check_sizes(sc)
+    _check_event_sequence(sc)
     robots = []
     for i, r in enumerate(sc.robots):
         with _absurd(f"robots[{i}]"):
@@ -440,6 +470,14 @@ def build(sc: Scenario) -> BuiltScenario:
         payload = build_payload(sc.payload)
     with _absurd("trajectory"):
         trajectory = build_trajectory(sc.trajectory)
+        # Evaluated once at the start, the middle and the end of the run: an overflow there
+        # (e.g. a duration of 1e308) is refused now rather than at step 0.
+        for t in (0.0, 0.5 * sc.scenario.duration, sc.scenario.duration):
+            X_d, V_d, A_d = trajectory.evaluate(t)
+            if not (
+                np.all(np.isfinite(X_d)) and np.all(np.isfinite(V_d)) and np.all(np.isfinite(A_d))
+            ):
+                raise ConfigError(f"trajectory: not finite at t = {t:g} s (absurd values?)")
     with _absurd("payload.initial_pose"):
         X0 = _initial_pose(sc.payload)
     if not np.all(np.isfinite(X0)):
