@@ -1,4 +1,6 @@
-"""The malformed-input corpus: every file of tests/data/bad_*.toml and bad_*.json, and a few
+"""The malformed-input corpus: every file of tests/data/bad_*.toml (the schema's own cases, also
+read by test_scenario.py) and tests/data/malformed/ (encodings, nesting, absurd values, events,
+types, JSON), and a few
 made on the fly (too large, a directory, a FIFO, unreadable...), is refused by both
 ``comanip validate`` and ``comanip run`` with exit 2 and one line naming the file, before
 anything is simulated or written.
@@ -6,8 +8,8 @@ anything is simulated or written.
 The expected part of each message is the ``# expect:`` line of a text file (alternatives
 separated by ``|``: the key a schema with physical ranges names, or the stage that refuses the
 value today), or, for a file whose bytes cannot hold a readable comment (other encodings, JSON,
-binary), its entry in ``tests/data/expect_binary.json``. How fast each refusal is, is measured
-by ``bench/bench_refusal.py`` (not asserted here).
+binary), its entry in ``tests/data/malformed/expect_binary.json``. How fast each refusal is, is
+measured by ``bench/bench_refusal.py`` (not asserted here).
 """
 
 from __future__ import annotations
@@ -28,8 +30,11 @@ from comanip.scenario import MAX_SCENARIO_BYTES
 
 DATA = Path(__file__).parent / "data"
 GOOD = DATA / "good_minimal.toml"
-EXPECT_BINARY: dict[str, str] = json.loads((DATA / "expect_binary.json").read_text())
-CORPUS = sorted([*DATA.glob("bad_*.toml"), *DATA.glob("bad_*.json")])
+MALFORMED = DATA / "malformed"
+EXPECT_BINARY: dict[str, str] = json.loads((MALFORMED / "expect_binary.json").read_text())
+CORPUS = sorted(
+    [*DATA.glob("bad_*.toml"), *MALFORMED.glob("bad_*.toml"), *MALFORMED.glob("bad_*.json")]
+)
 
 # Absurd but finite values that only the physical ranges of the typed (pydantic) schema refuse;
 # today they pass `validate` (and `run` starts). The merger removes these marks.
@@ -246,7 +251,8 @@ def test_bad_overrides_are_refused_in_one_line(
 
 # --------------------------------------------------------------------------- real process
 @pytest.mark.parametrize(
-    "name", ["bad_utf16_bom.toml", "bad_deep_arrays.toml", "bad_duration_1e308.toml"]
+    "name",
+    ["malformed/bad_utf16_bom.toml", "malformed/bad_deep_arrays.toml", "bad_negative_mass.toml"],
 )
 def test_the_console_script_refuses_without_a_traceback(name: str, tmp_path: Path) -> None:
     script = Path(sys.executable).parent / "comanip"
