@@ -741,6 +741,16 @@ def _is_result_dir(path: Path) -> bool:
     return b'"comanip-result"' in head
 
 
+def _too_long(out: Path, what: str) -> str:
+    """The message for a path the file system refuses as too long: its longest name."""
+    longest = max(out.parts, key=lambda p: len(os.fsencode(p)))
+    size = len(os.fsencode(longest))
+    if size > 255:
+        shown = longest if len(longest) <= 40 else f"{longest[:37]}..."
+        return f"{what} {shown}: name too long ({size} bytes; the file system allows 255)"
+    return f"{what} {out}: path too long ({len(os.fsencode(str(out)))} bytes)"
+
+
 def check_output_dir(
     directory: str | os.PathLike[str], what: str = "--out", replace: bool = True
 ) -> Path:
@@ -785,7 +795,7 @@ def check_output_dir(
             continue
         except OSError as exc:
             if exc.errno == errno.ENAMETOOLONG:
-                raise ConfigError(f"{label}: name too long for the file system") from None
+                raise ConfigError(_too_long(out, what)) from None
             raise ConfigError(f"{label}: cannot use {ancestor}: {exc.strerror}") from None
         break
     if not stat.S_ISDIR(st.st_mode):
