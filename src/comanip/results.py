@@ -1013,9 +1013,10 @@ def _read_arrays(path: Path) -> dict[str, NDArray[Any]]:
     try:
         if path.stat().st_size == 0:
             raise ResultError(f"{path}: empty file (not an .npz archive)")
-        with np.load(path, allow_pickle=False) as npz:
-            if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise ResultError(f"{path}: not an .npz archive (a single array)")
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ResultError(f"{path}: not an .npz archive (a single array)")
+        with loaded as npz:
             data: dict[str, NDArray[Any]] = {}
             for k in npz.files:
                 try:
