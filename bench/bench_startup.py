@@ -1,0 +1,72 @@
+"""Benchmark of start-up: wall time of ``comanip --help``, ``comanip list`` and
+``comanip validate brahmi2013`` as fresh processes (the console script next to this Python).
+
+Each command runs RUNS times after one warm-up run (which fills the OS file cache and Python's
+bytecode cache); min and median wall times are printed, and which of the heavy modules
+(Pinocchio, matplotlib, scipy, tqdm) the command loaded, from ``python -X importtime``. The
+target is ``validate brahmi2013`` under 0.5 s on an idle machine. Not a test: run
+``python bench/bench_startup.py [RUNS]``.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+RUNS = 9
+COMMANDS = (["--help"], ["list"], ["validate", "brahmi2013"])
+HEAVY = ("pinocchio", "matplotlib", "scipy", "tqdm")
+
+
+def console_script() -> list[str]:
+    """The installed ``comanip`` script, or ``python -m comanip``."""
+    script = Path(sys.executable).parent / "comanip"
+    return [str(script)] if script.exists() else [sys.executable, "-m", "comanip"]
+
+
+def wall(argv: list[str]) -> float:
+    """Wall time of one run of ``argv`` (its output discarded), s."""
+    t0 = time.perf_counter()
+    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+    return time.perf_counter() - t0
+
+
+def heavy_imports(args: list[str]) -> list[str]:
+    """Heavy top-level packages imported by the command (``python -X importtime``)."""
+    code = f"import sys; from comanip.cli import main; sys.exit(main({args!r}))"
+    proc = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", code],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        check=True,
+    )
+    names = {line.split("|")[-1].strip() for line in proc.stderr.splitlines() if "|" in line}
+    return [h for h in HEAVY if h in names]
+
+
+def main() -> None:
+    runs = int(sys.argv[1]) if len(sys.argv) > 1 else RUNS
+    script = console_script()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} CPUs, "
+        f"load average {load:.2f}; {runs} runs each after a warm-up"
+    )
+    print(f"{'command':<28} {'min [s]':>8} {'median [s]':>11}  heavy modules loaded")
+    for args in COMMANDS:
+        argv = [*script, *args]
+        wall(argv)  # warm-up
+        times = [wall(argv) for _ in range(runs)]
+        heavy = ", ".join(heavy_imports(args)) or "none"
+        label = "comanip " + " ".join(args)
+        print(f"{label:<28} {min(times):>8.3f} {statistics.median(times):>11.3f}  {heavy}")
+
+
+if __name__ == "__main__":
+    main()
