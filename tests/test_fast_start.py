@@ -117,7 +117,9 @@ def test_a_real_sigint_during_start_up_prints_no_traceback() -> None:
     # The child says "ready" (and waits) when main() starts importing the scenario modules, so
     # the signal lands inside main()'s start-up, not before it.
     script = (
-        "import sys, time\n"
+        "import signal, sys, time\n"
+        # As in a terminal (a background job inherits SIGINT ignored, and Python keeps that).
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "class Hook:\n"
         "    def find_spec(self, name, path=None, target=None):\n"
         "        if name == 'comanip.scenario':\n"

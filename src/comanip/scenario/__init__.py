@@ -256,9 +256,9 @@ def read_raw(source: str | Path) -> tuple[dict[str, Any], str]:
     # A meta.json of a saved result holds the scenario under "scenario".
     if path.suffix == ".json" and isinstance(raw, dict) and raw.get("format") == "comanip-result":
         raw = raw.get("scenario", {})
+    check_nesting(raw, label)  # first: show() below recurses
     if not isinstance(raw, dict):
         raise ConfigError(f"{label}: expected a table at the top level, got {show(raw)}")
-    check_nesting(raw, label)
     return raw, label
 
 
