@@ -2,7 +2,9 @@
 ``comanip validate brahmi2013`` as fresh processes (the console script next to this Python).
 
 Each command runs RUNS times after one warm-up run (which fills the OS file cache and Python's
-bytecode cache); min and median wall times are printed, and which of the heavy modules
+bytecode cache: the children run without PYTHONDONTWRITEBYTECODE, as an ordinary installation
+does; with it set every start compiles comanip's ~40 modules again, about 0.2 s); min and median
+wall times are printed, and which of the heavy modules
 (Pinocchio, matplotlib, scipy, tqdm) the command loaded, from ``python -X importtime``. The
 target is ``validate brahmi2013`` under 0.5 s on an idle machine. Not a test: run
 ``python bench/bench_startup.py [RUNS]``.
@@ -29,10 +31,13 @@ def console_script() -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", "comanip"]
 
 
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def wall(argv: list[str]) -> float:
     """Wall time of one run of ``argv`` (its output discarded), s."""
     t0 = time.perf_counter()
-    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=ENV)
     return time.perf_counter() - t0
 
 
@@ -45,6 +50,7 @@ def heavy_imports(args: list[str]) -> list[str]:
         stderr=subprocess.PIPE,
         text=True,
         check=True,
+        env=ENV,
     )
     names = {line.split("|")[-1].strip() for line in proc.stderr.splitlines() if "|" in line}
     return [h for h in HEAVY if h in names]

@@ -151,9 +151,28 @@ def _read_file(path: Path) -> str:
 
 # A dotted key of more than MAX_NESTING parts (bare or quoted); the TOML parser's time grows
 # with the square of a dotted key's length, so such keys are refused before parsing.
+_DOT_SPACES = re.compile(r"[ \t]*+\.[ \t]*+")
+
+# Matches start only at the beginning of a dotted key and never backtrack into a part
+# (possessive quantifiers); only lines with that many dots are searched (a key is on one line).
 _LONG_DOTTED_KEY = re.compile(
-    rf"(?:(?:[A-Za-z0-9_-]+|\"[^\"\n]*\"|'[^'\n]*')[ \t]*\.[ \t]*){{{MAX_NESTING}}}"
+    r"(?<![A-Za-z0-9_\-\"'.])"
+    rf"(?:(?:[A-Za-z0-9_-]++|\"[^\"\n]*+\"|'[^'\n]*+')\.){{{MAX_NESTING}}}"
 )
+
+
+def _long_dotted_key(text: str) -> int | None:
+    """The line number of the first dotted key of more than :data:`MAX_NESTING` parts."""
+    if text.count(".") < MAX_NESTING:
+        return None
+    for number, line in enumerate(text.split("\n"), 1):
+        if line.count(".") < MAX_NESTING:
+            continue
+        if " ." in line or ". " in line or "\t" in line:
+            line = _DOT_SPACES.sub(".", line)
+        if _LONG_DOTTED_KEY.search(line):
+            return number
+    return None
 
 
 def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
@@ -169,9 +188,8 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 def _parse_text(text: str, label: str, json_form: bool) -> Any:
     """TOML (or JSON) text to plain values; every parser failure is one ConfigError line."""
     fmt = "JSON" if json_form else "TOML"
-    long_key = None if json_form else _LONG_DOTTED_KEY.search(text)
-    if long_key is not None:
-        line = text.count("\n", 0, long_key.start()) + 1
+    line = None if json_form else _long_dotted_key(text)
+    if line is not None:
         raise ConfigError(
             f"{label}: line {line}: a dotted key of more than {MAX_NESTING} parts (tables nested "
             f"at most {MAX_NESTING} levels deep)"
