@@ -45,12 +45,17 @@ def in_process(cmd: str, path: Path, out_dir: Path) -> tuple[float, int]:
     return time.perf_counter() - t0, code
 
 
+# As an ordinary installation: bytecode cached (this environment may set PYTHONDONTWRITEBYTECODE,
+# which recompiles comanip at every start).
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def fresh_process(cmd: str, path: Path, out_dir: Path) -> tuple[float, int]:
     script = Path(sys.executable).parent / "comanip"
     argv = [str(script)] if script.exists() else [sys.executable, "-m", "comanip"]
     args = [cmd, str(path)] + (["--out", str(out_dir), "--no-plots"] if cmd == "run" else [])
     t0 = time.perf_counter()
-    proc = subprocess.run([*argv, *args], capture_output=True, check=False)
+    proc = subprocess.run([*argv, *args], capture_output=True, check=False, env=ENV)
     return time.perf_counter() - t0, proc.returncode
 
 
@@ -80,7 +85,7 @@ def report(
 
 def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"load average {load:.2f}")
+    print(f"load average {load:.2f} ({os.cpu_count()} CPUs)")
     with tempfile.TemporaryDirectory() as tmp:
         files = corpus(Path(tmp))
         # Warm the imports (and the plant for the files that get as far as a run).
