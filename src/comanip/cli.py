@@ -11,44 +11,55 @@ Commands::
 Global options (before or after the command): ``--debug`` shows tracebacks, ``--quiet`` hides the
 progress bar and notes.
 
-Exit codes: 0 success; 2 usage or configuration error (one line on stderr,
+Exit codes: 0 success; 1 internal error (a bug: rerun with ``--debug``); 2 usage, configuration
+or input error, including an unusable output directory (checked before the run, nothing is
+simulated) and a damaged result folder given to ``plot`` (one line on stderr,
 ``comanip: error: <message>``); 3 a run failed -- diverged, singular or an event could not be
-applied -- after its data were saved (the message says where); 130 / 143 interrupted by SIGINT
-(Ctrl-C) / SIGTERM: the run stops at the next control step, the data recorded so far are saved,
-the figures are skipped (``comanip plot DIR`` draws them later).
+applied -- after its data were saved (the message says where); 4 the run was done but could not
+be saved where asked (disk full, quota, ...): its data were saved in a fallback folder named in the
+message (or, if even that failed, nowhere), or its figures could not be written; 130 / 143
+interrupted by SIGINT (Ctrl-C) / SIGTERM: a run stops at the next control step, the data
+recorded so far are saved, the figures are skipped (``comanip plot DIR`` draws them later); also
+for a signal during start-up.
+
+The output directory of ``run`` (``--out``, default ``results/<scenario name>`` with the name made
+a safe folder name) is replaced as a whole by a new run; an existing directory that holds
+anything but a comanip result is refused.
+
+Only the standard library is imported at start-up; ``--help``, ``list`` and ``validate`` never
+load Pinocchio or matplotlib.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
 import sys
-import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn, TextIO
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from comanip.errors import ComanipError, ConfigError
-from comanip.results import (
-    SimResult,
-    format_event_table,
-    format_metric_table,
-    load_result,
-    save_result,
-)
+
+if TYPE_CHECKING:
+    from comanip.results import SimResult
 
 __all__ = [
     "EXIT_CONFIG",
     "EXIT_DIVERGED",
+    "EXIT_INTERNAL",
     "EXIT_INTERRUPTED",
     "EXIT_OK",
+    "EXIT_SAVE_FALLBACK",
     "EXIT_TERMINATED",
     "main",
 ]
 
 EXIT_OK = 0
+EXIT_INTERNAL = 1
 EXIT_CONFIG = 2
 EXIT_DIVERGED = 3
+EXIT_SAVE_FALLBACK = 4
 EXIT_INTERRUPTED = 130  # 128 + SIGINT
 EXIT_TERMINATED = 143  # 128 + SIGTERM
 
@@ -206,28 +217,83 @@ def _exit_code(result: SimResult) -> int:
     return EXIT_DIVERGED
 
 
-def _build(sc: Any, label: str) -> Any:
-    """Build a scenario; its errors name the source like the loader's."""
+def _build(sc: Any, label: str, plant: bool = False) -> Any:
+    """Build a scenario (with its plant for a run); its errors name the source like the
+    loader's."""
     from comanip.scenario import build
 
     try:
-        return build(sc)
+        built = build(sc)
+        if plant:
+            _ = built.initial_state  # builds the plant: its errors are configuration errors
+        return built
     except ConfigError as exc:
         raise ConfigError(f"{label}: {exc}") from exc
 
 
-def _run_one(ctx: _Context, sc: Any, label: str) -> SimResult:
+def _simulate(ctx: _Context, built: Any, label: str) -> SimResult:
     from comanip.interrupts import stop_on_signals
     from comanip.scenario.run import run_scenario
     from comanip.sim import StopRequest
 
-    built = _build(sc, label)
     meta = {"command": ["comanip", *ctx.argv], "source": label}
     # Ctrl-C / SIGTERM stop the loop at a control step; the data recorded so far are kept.
     with stop_on_signals(StopRequest()) as stop:
         return run_scenario(
             built, stop=stop, progress=ctx.progress(), progress_file=ctx.err, meta=meta
         )
+
+
+def _default_out(name: str) -> Path:
+    """``results/<name>`` with the scenario name made one safe folder name."""
+    from comanip.results import safe_folder_name
+
+    return Path("results") / safe_folder_name(name, "scenario")
+
+
+def _fallback_dirs(name: str) -> list[Path]:
+    """Where a run that cannot be saved where asked is kept: a new folder in the system's
+    temporary directory, else in the current directory."""
+    import tempfile
+    import time
+
+    from comanip.results import safe_folder_name
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    leaf = f"comanip-{safe_folder_name(name, 'result')[:60]}-{stamp}"
+    return [Path(tempfile.gettempdir()) / leaf, Path.cwd() / leaf]
+
+
+def _save(ctx: _Context, result: SimResult, out: Path) -> tuple[Path | None, int]:
+    """Save ``result`` in ``out``; if that fails, in a fallback folder (said on stderr).
+
+    Returns the folder it is in (None if nowhere) and EXIT_OK or EXIT_SAVE_FALLBACK.
+    """
+    from comanip.results import save_result
+
+    try:
+        return save_result(result, out), EXIT_OK
+    except OSError as exc:
+        reason = f"{exc.strerror or type(exc).__name__}" + (
+            f" ({exc.filename})" if exc.filename else ""
+        )
+    for place in _fallback_dirs(result.name):
+        try:
+            save_result(result, place)
+        except OSError:
+            continue
+        print(
+            f"comanip: error: could not save the result in {out}: {reason}; the run is kept in "
+            f"{place}",
+            file=ctx.err,
+        )
+        return place, EXIT_SAVE_FALLBACK
+    print(
+        f"comanip: error: could not save the result in {out}: {reason}; no fallback folder "
+        "could be written either: the run is lost",
+        file=ctx.err,
+    )
+    return None, EXIT_SAVE_FALLBACK
 
 
 def _report_failure(ctx: _Context, result: SimResult, where: Path | None) -> None:
@@ -237,6 +303,7 @@ def _report_failure(ctx: _Context, result: SimResult, where: Path | None) -> Non
 
 
 def _cmd_run(ctx: _Context) -> int:
+    from comanip.results import check_output_dir
     from comanip.scenario import load_scenario, with_controller
 
     a = ctx.args
@@ -249,32 +316,45 @@ def _cmd_run(ctx: _Context) -> int:
                 f"controller {a.controller!r} does not take {', '.join(dropped)}; "
                 "those scenario options are not used"
             )
-    result = _run_one(ctx, sc, a.scenario)
-    out = Path(a.out) if a.out else Path("results") / sc.scenario.name
-    save_result(result, out)
+    out = Path(a.out) if a.out else _default_out(sc.scenario.name)
+    check_output_dir(out, "--out" if a.out else "output directory")  # before the run
+    built = _build(sc, a.scenario, plant=True)
+    result = _simulate(ctx, built, a.scenario)
+    saved, save_code = _save(ctx, result, out)
     n_fig = 0
     interrupted = _interrupt_signal(result) is not None
-    if interrupted:
-        ctx.note(f"figures skipped; draw them with: comanip plot {out}")
-    elif not a.no_plots:
+    if interrupted and saved is not None:
+        ctx.note(f"figures skipped; draw them with: comanip plot {saved}")
+    elif saved is not None and not a.no_plots:
         from comanip.plots import plot_result
 
-        n_fig = len(plot_result(result, out, formats))
+        try:
+            n_fig = len(plot_result(result, saved, formats))
+        except OSError as exc:
+            print(
+                f"comanip: error: could not write the figures in {saved / 'figures'}: "
+                f"{exc.strerror or exc}; draw them later with 'comanip plot {saved}'",
+                file=ctx.err,
+            )
+            save_code = EXIT_SAVE_FALLBACK
+    from comanip.results import format_event_table, format_metric_table
+
     metrics = result.metrics()
     print(format_metric_table([(sc.controller.name, metrics)]), file=ctx.out)
     events = format_event_table([(sc.controller.name, metrics)])
     if events:
         print(f"\nevents (position error |e_pos| before / after each):\n{events}", file=ctx.out)
-    figs = f", {n_fig} figure files in {out / 'figures'}" if n_fig else ""
-    print(
-        f"wrote {out}: result.npz, meta.json, metrics.json, timeseries.csv{figs} "
-        f"(simulated {result.t[-1] if result.n_samples else 0.0:.3f} s in "
-        f"{result.wall_time_s:.2f} s wall)",
-        file=ctx.out,
-    )
+    if saved is not None:
+        figs = f", {n_fig} figure files in {saved / 'figures'}" if n_fig else ""
+        print(
+            f"wrote {saved}: result.npz, meta.json, metrics.json, timeseries.csv{figs} "
+            f"(simulated {result.t[-1] if result.n_samples else 0.0:.3f} s in "
+            f"{result.wall_time_s:.2f} s wall)",
+            file=ctx.out,
+        )
     if not result.success:
-        _report_failure(ctx, result, out)
-    return _exit_code(result)
+        _report_failure(ctx, result, saved)
+    return save_code if save_code != EXIT_OK else _exit_code(result)
 
 
 def _controller_doc(factory: Any) -> str:
@@ -306,7 +386,7 @@ def _cmd_validate(ctx: _Context) -> int:
 
     a = ctx.args
     sc = load_scenario(a.file, a.sets)
-    _build(sc, a.file)
+    _build(sc, a.file)  # robots, start pose, estimates and controller; not the plant
     run = sc.scenario
     print(
         f"{a.file}: ok (scenario {run.name!r}: {len(sc.robots)} robots, controller "
@@ -318,16 +398,24 @@ def _cmd_validate(ctx: _Context) -> int:
 
 
 def _cmd_plot(ctx: _Context) -> int:
-    from comanip.plots import plot_result
+    from comanip.results import load_result
 
     formats = _formats(ctx.args.formats)
     result = load_result(ctx.args.result)
-    paths = plot_result(result, ctx.args.result, formats)
+    from comanip.plots import plot_result
+
+    try:
+        paths = plot_result(result, ctx.args.result, formats)
+    except OSError as exc:
+        raise ConfigError(
+            f"{Path(ctx.args.result) / 'figures'}: cannot write the figures: {exc.strerror or exc}"
+        ) from exc
     print(f"wrote {len(paths)} figure files in {Path(ctx.args.result) / 'figures'}", file=ctx.out)
     return EXIT_OK
 
 
 def _cmd_compare(ctx: _Context) -> int:
+    from comanip.results import check_output_dir, format_event_table, format_metric_table
     from comanip.scenario import controller_names, load_scenario, with_controller
 
     a = ctx.args
@@ -343,48 +431,73 @@ def _cmd_compare(ctx: _Context) -> int:
             )
     base = load_scenario(a.scenario, a.sets)
     out = Path(a.out) if a.out else None
-    results: dict[str, SimResult] = {}
-    rows: list[tuple[str, dict[str, Any]]] = []
+    fig_dir = out if out is not None else _default_out(base.scenario.name)
+    # Every output place is checked before the first run.
+    if out is not None:
+        for n in names:
+            check_output_dir(out / n, "--out")
+    if out is not None or not a.no_plots:
+        check_output_dir(fig_dir, "--out" if out is not None else "output directory", False)
+    builts = {}
     for n in names:
         sc, dropped = with_controller(base, n)
         if dropped:
             ctx.note(f"{n}: does not take {', '.join(dropped)}; those options are not used")
-        result = _run_one(ctx, sc, a.scenario)
+        builts[n] = _build(sc, a.scenario, plant=True)
+    results: dict[str, SimResult] = {}
+    rows: list[tuple[str, dict[str, Any]]] = []
+    save_code = EXIT_OK
+    for n in names:
+        result = _simulate(ctx, builts[n], a.scenario)
         results[n] = result
         rows.append((n, result.metrics()))
+        where: Path | None = None
         if out is not None:
-            save_result(result, out / n)
-            if a.plots:
+            where, code = _save(ctx, result, out / n)
+            save_code = max(save_code, code)
+            if a.plots and where is not None:
                 from comanip.plots import plot_result
 
-                plot_result(result, out / n, formats)
+                plot_result(result, where, formats)
         if not result.success:
-            _report_failure(ctx, result, out / n if out is not None else None)
+            _report_failure(ctx, result, where)
         if _interrupt_signal(result) is not None:
             break
     print(format_metric_table(rows), file=ctx.out)
     events = format_event_table(rows)
     if events:
         print(f"\nevents (position error |e_pos| before / after each):\n{events}", file=ctx.out)
-    fig_dir = out if out is not None else Path("results") / base.scenario.name
-    if out is not None:
-        fig_dir.mkdir(parents=True, exist_ok=True)
-        (fig_dir / "compare.json").write_text(
-            json.dumps({n: m for n, m in rows}, indent=2, default=str) + "\n", encoding="utf-8"
-        )
     codes = [_exit_code(r) for r in results.values()]
     interrupted = [c for c in codes if c > 128]
-    if not a.no_plots and not interrupted:
-        from comanip.plots import plot_comparison
+    try:
+        if out is not None:
+            import json
 
-        paths = plot_comparison(results, fig_dir, formats)
-        print(f"wrote {', '.join(str(p) for p in paths)}", file=ctx.out)
+            fig_dir.mkdir(parents=True, exist_ok=True)
+            (fig_dir / "compare.json").write_text(
+                json.dumps({n: m for n, m in rows}, indent=2, default=str) + "\n", encoding="utf-8"
+            )
+        if not a.no_plots and not interrupted:
+            from comanip.plots import plot_comparison
+
+            paths = plot_comparison(results, fig_dir, formats)
+            print(f"wrote {', '.join(str(p) for p in paths)}", file=ctx.out)
+    except OSError as exc:
+        print(
+            f"comanip: error: could not write the comparison in {fig_dir}: {exc.strerror or exc}",
+            file=ctx.err,
+        )
+        save_code = EXIT_SAVE_FALLBACK
     if interrupted:
         return interrupted[0]
+    if save_code != EXIT_OK:
+        return save_code
     return EXIT_DIVERGED if EXIT_DIVERGED in codes else EXIT_OK
 
 
 def _cmd_schema(ctx: _Context) -> int:
+    import json
+
     from comanip.scenario.model import scenario_json_schema
 
     text = json.dumps(scenario_json_schema(), indent=2, ensure_ascii=False) + "\n"
@@ -412,10 +525,40 @@ _COMMANDS = {
 def main(
     argv: Sequence[str] | None = None, *, stdout: TextIO | None = None, stderr: TextIO | None = None
 ) -> int:
-    """Run the command line; returns the exit code (see the module docstring)."""
+    """Run the command line; returns the exit code (see the module docstring).
+
+    A Ctrl-C or SIGTERM at any moment inside it -- parsing the arguments, importing what a
+    command needs, building, running -- ends with ``comanip: interrupted by SIGINT`` (SIGTERM)
+    and exit 130 (143), never a traceback; during a run the data recorded so far are saved.
+    """
+    from comanip.interrupts import Interrupted, exit_code_of, raise_on_sigterm
+
+    err = stderr if stderr is not None else sys.stderr
+    signum = int(_SIGINT)
+    try:
+        with raise_on_sigterm():
+            return _main(argv, stdout, err)
+    except Interrupted as exc:
+        signum = exc.signum
+    except KeyboardInterrupt:
+        pass
+    with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C while printing
+        print(f"comanip: interrupted by {_signal_name(signum)}", file=err)
+    return exit_code_of(signum)
+
+
+_SIGINT = 2  # signal.SIGINT on every platform Python supports (no import of signal needed)
+
+
+def _signal_name(signum: int) -> str:
+    import signal
+
+    return signal.Signals(signum).name
+
+
+def _main(argv: Sequence[str] | None, stdout: TextIO | None, err: TextIO) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     out = stdout if stdout is not None else sys.stdout
-    err = stderr if stderr is not None else sys.stderr
     parser = _parser()
     try:
         old_out, old_err = sys.stdout, sys.stderr
@@ -427,22 +570,15 @@ def main(
     except SystemExit as exc:  # --help (0) or a usage error (2)
         return int(exc.code) if isinstance(exc.code, int) else EXIT_CONFIG
     ctx = _Context(args, args_list, out, err)
-    from comanip.interrupts import Interrupted, exit_code_of, raise_on_sigterm
-
     try:
-        with raise_on_sigterm():
-            return _COMMANDS[args.command](ctx)
+        return _COMMANDS[args.command](ctx)
     except ComanipError as exc:
         if ctx.debug:
+            import traceback
+
             traceback.print_exc(file=err)
         print(f"comanip: error: {_one_line(str(exc))}", file=err)
         return EXIT_CONFIG
-    except Interrupted as exc:
-        print(f"comanip: interrupted by {exc}", file=err)
-        return exit_code_of(exc.signum)
-    except KeyboardInterrupt:
-        print("comanip: interrupted by SIGINT", file=err)
-        return EXIT_INTERRUPTED
     except Exception as exc:
         if ctx.debug:
             raise
@@ -451,7 +587,7 @@ def main(
             "(rerun with --debug for the traceback)",
             file=err,
         )
-        return 1
+        return EXIT_INTERNAL
 
 
 def _one_line(text: str) -> str:

@@ -95,6 +95,8 @@ INTEGRATORS = ("rk4", "semi_implicit_euler")
 # magnitude), and is refused when the file is read rather than at step 0.
 LENGTH = 1e3
 """Largest |position| or length, m; also the largest |angle|, rad (poses mix both)."""
+LENGTH_MIN = 1e-4
+"""Smallest positive length (a wheel radius, a track, a link, a circle radius), m: 0.1 mm."""
 MASS_MIN, MASS_MAX = 1e-6, 1e5
 """Mass range, kg: a milligram to a hundred tonnes."""
 INERTIA_MAX = 1e5
@@ -110,7 +112,7 @@ MAX_PLANT_STEPS = 10**9
 
 _POSITION = Real(ge=-LENGTH, le=LENGTH)
 _ANGLE = Real(ge=-LENGTH, le=LENGTH)
-_LENGTH = Real(gt=0.0, le=LENGTH)
+_LENGTH = Real(ge=LENGTH_MIN, le=LENGTH)
 _MASS = Real(ge=MASS_MIN, le=MASS_MAX)
 _VEC3 = Vector(_POSITION, length=3)
 _POSE = Vector(_POSITION, min_length=1, max_length=12)
@@ -228,8 +230,8 @@ _INERTIA_DOC = "inertia about the mass centre, kg·m² (entries up to 1e5)"
 class PlatformSpec(Section):
     """An explicit differential-drive platform."""
 
-    wheel_radius: Annotated[float, _LENGTH, _doc("wheel radius r, m (<= 1e3)")]
-    half_track: Annotated[float, _LENGTH, _doc("half the wheel track b, m (<= 1e3)")]
+    wheel_radius: Annotated[float, _LENGTH, _doc("wheel radius r, m (1e-4 to 1e3)")]
+    half_track: Annotated[float, _LENGTH, _doc("half the wheel track b, m (1e-4 to 1e3)")]
     mass: Annotated[float, _MASS, _doc("platform mass, kg (1e-6 to 1e5)")]
     com: Annotated[tuple[float, ...], _VEC3, _doc("mass centre in the platform frame P, m")] = (
         _ZERO3
@@ -383,7 +385,7 @@ class RobotSpec(Section):
         _Parameters(),
         _doc(
             "keyword arguments of the preset (e.g. d, link_masses); masses 1e-6 to 1e5 kg, "
-            "inertias up to 1e5 kg·m², lengths up to 1e3 m, torque limits up to 1e9 or inf (none)"
+            "inertias up to 1e5 kg·m², lengths 1e-4 to 1e3 m, torque limits up to 1e9 or inf (none)"
         ),
     ] = Field(default_factory=dict)
     description: Annotated[DescriptionSpec | None, _doc("explicit robot (give this or preset)")] = (
@@ -488,7 +490,7 @@ class GraspLayoutSpec(Section):
     n: Annotated[
         int, Integer(ge=1, le=1000), _doc("number of grasps (must equal the number of robots)")
     ]
-    radius: Annotated[float, _LENGTH, _doc("circle radius, m (<= 1e3)")]
+    radius: Annotated[float, _LENGTH, _doc("circle radius, m (1e-4 to 1e3)")]
     height: Annotated[float, _POSITION, _doc("height of the circle in O, m")] = 0.0
     phase: Annotated[float, _ANGLE, _doc("angle of the first grasp about O's z axis, rad")] = 0.0
 
@@ -743,8 +745,9 @@ class GuardsSpec(Section):
 
     max_abs: Annotated[
         float,
-        Real(gt=0.0, le=1e12),
-        _doc("largest allowed |value| of any state entry or torque (<= 1e12)"),
+        Real(ge=1.0, le=1e12),
+        # Below 1 the guard would fire on an ordinary pose or torque of the reference scenario.
+        _doc("largest allowed |value| of any state entry or torque, 1 to 1e12"),
     ] = 1e6
     max_grasp_residual: Annotated[
         float,
