@@ -164,6 +164,27 @@ def _parser() -> _Parser:
         "schema", parents=[common], help="print the JSON Schema of scenario files (for editors)"
     )
     schema.add_argument("--out", metavar="FILE", help="write it to FILE instead")
+
+    rep = sub.add_parser(
+        "replay", parents=[common], help="write replay.html: the run animated in 3-D in a browser"
+    )
+    rep.add_argument("result", metavar="RESULT_DIR")
+    rep.add_argument("--out", metavar="FILE", help="output file (default: RESULT_DIR/replay.html)")
+    rep.add_argument(
+        "--fps", type=float, default=50.0, help="frames per simulated second (default: 50)"
+    )
+
+    anim = sub.add_parser(
+        "animate", parents=[common], help="render the run to a video (MP4 or GIF) with matplotlib"
+    )
+    anim.add_argument("result", metavar="RESULT_DIR")
+    anim.add_argument("--format", dest="video_format", default="mp4", help="mp4 (default) or gif")
+    anim.add_argument(
+        "--fps", type=float, default=25.0, help="frames per second of simulated time (default: 25)"
+    )
+    anim.add_argument(
+        "--out", metavar="FILE", help="output file (default: RESULT_DIR/animation.FORMAT)"
+    )
     return parser
 
 
@@ -399,6 +420,36 @@ def _cmd_schema(ctx: _Context) -> int:
     return EXIT_OK
 
 
+def _cmd_replay(ctx: _Context) -> int:
+    from comanip.replay import write_replay
+
+    a = ctx.args
+    path = write_replay(a.result, a.out, fps=a.fps)
+    size_mb = path.stat().st_size / 1e6
+    print(f"wrote {path} ({size_mb:.1f} MB; open it in a browser)", file=ctx.out)
+    return EXIT_OK
+
+
+def _cmd_animate(ctx: _Context) -> int:
+    from comanip.animate import write_animation
+
+    a = ctx.args
+    report = write_animation(
+        a.result,
+        str(a.video_format).lower(),
+        fps=a.fps,
+        out=a.out,
+        progress=ctx.progress(),
+        progress_file=ctx.err,
+    )
+    print(
+        f"wrote {report.path} ({report.n_frames} frames at {report.fps:g} fps, "
+        f"{report.size_px[0]}x{report.size_px[1]})",
+        file=ctx.out,
+    )
+    return EXIT_OK
+
+
 _COMMANDS = {
     "run": _cmd_run,
     "list": _cmd_list,
@@ -406,6 +457,8 @@ _COMMANDS = {
     "plot": _cmd_plot,
     "compare": _cmd_compare,
     "schema": _cmd_schema,
+    "replay": _cmd_replay,
+    "animate": _cmd_animate,
 }
 
 

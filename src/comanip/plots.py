@@ -1,7 +1,9 @@
 """Figures of a run: the paper's Fig. 3-5 and the quantities behind them.
 
 * ``fig3_path``: the 3-D object path, desired vs actual, with the platforms' (x, y) paths drawn at
-  z = 0 (paper Fig. 3);
+  z = 0 and the robots and the object drawn at the start, middle and end and at every event
+  (paper Fig. 3; the drawing is :mod:`comanip.viz`'s, shared with ``comanip replay`` and
+  ``comanip animate``);
 * ``fig4_tracking``: x, y, z and β, desired vs actual (paper Fig. 4);
 * ``fig5_errors``: the tracking errors, one panel and scale per axis (paper Fig. 5), and
   ``errors_log``: |e| on a log scale, since the errors are ~1e-4 m and below;
@@ -109,8 +111,17 @@ def _title(result: SimResult, what: str) -> str:
 
 
 def fig_path(result: SimResult) -> Figure:
-    """Paper Fig. 3: the object's 3-D path, desired vs actual, with the platforms' paths."""
-    fig = Figure(figsize=(7.5, 6.0), layout="constrained")
+    """Paper Fig. 3: the object's 3-D path, desired vs actual, with the platforms' paths and the
+    robots and the object drawn at a few instants (:func:`_figure_instants`).
+
+    The robots come from the resolved scenario of the result (:mod:`comanip.viz.geometry`, the
+    drawing of the replay and the animations); a result whose scenario cannot be rebuilt gets the
+    paths only. The axes have one scale on x, y and z, so the robots keep their shape; the floor
+    is not drawn, and the platform paths lie in P's plane z = 0 at the axles.
+    """
+    from comanip.viz.geometry import ROBOT_COLOURS
+
+    fig = Figure(figsize=(8.0, 6.5), layout="constrained")
     ax: Any = fig.add_subplot(projection="3d")
     k = _stride(result.n_samples)
     Xd, Xo = result.X_d[k], result.X_o[k]
@@ -124,16 +135,54 @@ def fig_path(result: SimResult) -> Figure:
             qq[:, 0],
             qq[:, 1],
             np.zeros(qq.shape[0]),
-            f"C{i}",
+            color=ROBOT_COLOURS[i % len(ROBOT_COLOURS)],
             lw=1.0,
             label=f"{_robot_label(result, i)} platform (z = 0)",
         )
+    _draw_robots(ax, result)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_title(_title(result, "Object trajectory"))
     ax.legend(loc="upper left", fontsize="small")
     return fig
+
+
+def _figure_instants(result: SimResult) -> list[float]:
+    """Start, middle, end and every event of a run: when Fig. 3 draws the robots."""
+    t = result.t
+    instants = [float(t[0]), 0.5 * float(t[0] + t[-1]), float(t[-1])]
+    instants += [te for te, _, _ in _events(result) if t[0] <= te <= t[-1]]
+    out: list[float] = []
+    for ti in sorted(instants):
+        if not out or ti - out[-1] > 1e-9:
+            out.append(ti)
+    return out
+
+
+def _draw_robots(ax: Any, result: SimResult) -> None:
+    """Draw the robots and the object at :func:`_figure_instants` on Fig. 3's axes."""
+    from comanip.errors import ComanipError
+    from comanip.viz.geometry import ROBOT_COLOURS, scene_from_result
+    from comanip.viz.mpl3d import ObjectArtist, RobotArtist, axis_limits
+
+    if result.n_samples < 2:
+        return
+    try:
+        scene = scene_from_result(result)
+    except ComanipError:
+        return  # e.g. a hand-made result without a scenario: the paths say enough
+    for t_i in _figure_instants(result):
+        k = scene.sample_at(t_i)
+        for i, shape in enumerate(scene.shapes):
+            artist = RobotArtist(ax, shape, ROBOT_COLOURS[i % len(ROBOT_COLOURS)], alpha=0.8)
+            artist.update(scene.robot_pose(i, k), released=scene.released(i, k))
+        R, p = scene.object_pose(k)
+        ObjectArtist(ax, scene.object_shape, alpha=0.7).update(R, p)
+        ax.text(p[0], p[1], p[2] + 0.35, f"{result.t[k]:.1f} s", fontsize="x-small", ha="center")
+    lo, hi = scene.bounds()
+    lo[2] = min(lo[2], 0.0)
+    axis_limits(ax, lo, hi)
 
 
 def fig_tracking(result: SimResult) -> Figure:

@@ -41,29 +41,22 @@ from scipy.spatial.transform import Rotation
 
 from comanip.errors import ConfigError
 from comanip.results import AXES
-from comanip.viz.geometry import ReplayScene, frame_times, load_scene, shape_json
+from comanip.viz.geometry import (
+    ROBOT_COLOURS,
+    ReplayScene,
+    frame_times,
+    load_scene,
+    shape_json,
+)
 
 __all__ = [
     "DEFAULT_FPS",
-    "ROBOT_COLOURS",
     "replay_data",
     "viewer_script",
     "write_replay",
 ]
 
 DEFAULT_FPS = 50.0
-ROBOT_COLOURS = (
-    "#1f77b4",
-    "#ff7f0e",
-    "#2ca02c",
-    "#9467bd",
-    "#8c564b",
-    "#e377c2",
-    "#17becf",
-    "#bcbd22",
-)
-"""Robot colours, in robot order (matplotlib's tab10 without its red, which is the path's)."""
-
 _VIEWER_FILE = ("viewer", "dist", "main.min.js")
 
 

@@ -46,6 +46,7 @@ from comanip.robots.description import MobileManipulator
 from comanip.robots.kinematics import chain_poses
 
 __all__ = [
+    "ROBOT_COLOURS",
     "Box",
     "Cylinder",
     "ReplayScene",
@@ -64,6 +65,19 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+ROBOT_COLOURS = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+)
+"""Robot colours, in robot order, in every drawing (matplotlib's tab10 without its red, which
+marks the actual object path)."""
 
 # Below this a segment (e.g. a mount that coincides with the first joint) is not drawn.
 _MIN_SEGMENT = 1e-9
