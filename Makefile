@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
 
-.PHONY: test test-quick lint run compare bench clean
+.PHONY: test test-quick lint chromium run compare bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -17,21 +17,29 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests bench
 	$(VENV)/bin/mypy
 
-test: lint
+# The replay tests open replay.html in a real headless Chromium from Debian's packages (a
+# browser downloaded by a driver package cannot be fetched here). CI starts on a bare machine as
+# root: install it there when it is missing.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; }
+
+test: lint chromium
 	$(VENV)/bin/pytest -q
 
-test-quick: lint
+test-quick: lint chromium
 	$(VENV)/bin/pytest -q -m "not slow"
 
-# The reference scenario (DESIGN §6) with the paper's controller: figures, data and metrics.
+# The reference scenario (DESIGN §6) with the paper's controller: figures, data and metrics,
+# and replay.html (the run in 3-D in a browser) beside them.
 run: $(STAMP)
 	$(VENV)/bin/comanip run brahmi2013 --out results/brahmi2013
+	$(VENV)/bin/comanip replay results/brahmi2013
 
 # Every controller on the reference scenario: one metric table and an overlay error figure.
 compare: $(STAMP)
 	$(VENV)/bin/comanip compare brahmi2013 --out results/brahmi2013-compare
 
-bench: $(STAMP)
+bench: $(STAMP) chromium
 	for f in bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
 
 clean:
