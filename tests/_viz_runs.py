@@ -34,6 +34,12 @@ RUNS: dict[str, list[str]] = {
         "--set",
         "events[0].time=0.15",
     ],
+    # The scenario as shipped, cut short after its release at 5 s (a slow run: about a minute).
+    "three_robots_one_fails_5s": [
+        "three_robots_one_fails",
+        "--set",
+        "scenario.duration=5.3",
+    ],
 }
 RELEASE_TIME = 0.15
 RELEASED_ROBOT = 1

@@ -261,3 +261,22 @@ def test_driver_sees_errors_and_no_network(browser: Chromium, tmp_path: Path) ->
     browser.wait_for("true")
     joined = " | ".join(browser.console_errors)
     assert "boom" in joined and "late" in joined
+
+
+@pytest.mark.slow
+def test_shipped_scenario_shows_the_release_at_5_s(browser: Chromium) -> None:
+    """Acceptance 2 on three_robots_one_fails as shipped (release of robot 1 at 5 s)."""
+    page = write_replay(result_dir("three_robots_one_fails_5s"))
+    browser.console_errors.clear()
+    browser.open(page.resolve().as_uri() + "#t=4.9", READY)
+    marker = browser.evaluate(
+        "(() => { const m = document.querySelector('.event-marker.event-release');"
+        " return m && [+m.dataset.time, +m.dataset.robot]; })()"
+    )
+    assert marker == [pytest.approx(5.0), RELEASED_ROBOT]
+    assert browser.evaluate(f"comanipReplay.appearance({RELEASED_ROBOT}).released") is False
+    browser.evaluate("comanipReplay.seek(5.1)")
+    after = browser.evaluate(f"comanipReplay.appearance({RELEASED_ROBOT})")
+    assert after["released"] is True and after["opacity"] < 1.0
+    assert browser.evaluate("comanipReplay.appearance(0).released") is False
+    assert browser.console_errors == []

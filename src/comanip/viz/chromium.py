@@ -27,8 +27,7 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 from types import TracebackType
 from typing import Any
 
@@ -337,13 +336,3 @@ def _remote_text(obj: dict[str, Any]) -> str:
     if "value" in obj:
         return str(obj["value"])
     return str(obj.get("description", obj.get("type", "")))
-
-
-@contextlib.contextmanager
-def page(
-    path: Path, width: int = 1280, height: int = 800, ready: str | None = None
-) -> Iterator[Chromium]:
-    """A browser with ``path`` (a local file) open."""
-    with Chromium(width, height) as browser:
-        browser.open(path.resolve().as_uri(), ready)
-        yield browser
