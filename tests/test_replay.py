@@ -280,3 +280,25 @@ def test_shipped_scenario_shows_the_release_at_5_s(browser: Chromium) -> None:
     assert after["released"] is True and after["opacity"] < 1.0
     assert browser.evaluate("comanipReplay.appearance(0).released") is False
     assert browser.console_errors == []
+
+
+def test_a_diverged_run_freezes_on_its_last_finite_sample(brahmi_dir: Path) -> None:
+    import dataclasses
+
+    from comanip.results import load_result
+    from comanip.viz.geometry import scene_from_result
+
+    res = load_result(brahmi_dir)
+    n = res.n_samples
+    q0 = res.q[0].copy()
+    q0[n - 10 :] = np.nan
+    X_o = res.X_o.copy()
+    X_o[n - 5 :] = np.inf
+    broken = dataclasses.replace(res, q=(q0, *res.q[1:]), X_o=X_o, success=False)
+    scene = scene_from_result(broken)
+    assert scene.sample_at(float(res.t[-1])) == n - 11
+    assert scene.sample_at(float(res.t[n - 12])) == n - 12
+    data = replay_data(scene, fps=20.0)
+    assert data["title"].endswith("(FAILED)")
+    assert np.all(np.isfinite(_f32(data["robots"][0]["base_b64"])))
+    assert np.all(np.isfinite(_f32(data["object"]["pose_b64"])))

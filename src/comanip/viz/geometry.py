@@ -334,6 +334,9 @@ class ReplayScene:
     attached : ndarray of bool, shape (n_samples, N)
         Whether robot i holds the object at sample k (``extras["attached"]``; all True for a run
         without events, where every grasp is closed throughout).
+    drawable : ndarray of int, shape (n_samples,)
+        For each sample, the last sample at or before it whose q and X_o are all finite (the
+        first finite one before any), which is what is drawn for it.
     """
 
     result: SimResult
@@ -343,6 +346,7 @@ class ReplayScene:
     object_shape: Shape
     events: tuple[SceneEvent, ...]
     attached: BoolArray
+    drawable: NDArray[np.intp]
 
     @property
     def n_robots(self) -> int:
@@ -362,14 +366,20 @@ class ReplayScene:
         return tuple(r.name for r in self.robots)
 
     def sample_at(self, time: float) -> int:
-        """Index of the recorded sample nearest to ``time``."""
+        """Index of the recorded sample nearest to ``time`` that can be drawn.
+
+        A run that diverged may end on samples with non-finite q or X_o; those show the last
+        drawable sample before them (the picture freezes where the numbers stop).
+        """
         t = self.result.t
         k = int(np.searchsorted(t, time))
         if k <= 0:
-            return 0
-        if k >= t.shape[0]:
-            return int(t.shape[0] - 1)
-        return k if (t[k] - time) < (time - t[k - 1]) else k - 1
+            k = 0
+        elif k >= t.shape[0]:
+            k = int(t.shape[0] - 1)
+        elif (t[k] - time) >= (time - t[k - 1]):
+            k -= 1
+        return int(self.drawable[k])
 
     def robot_pose(self, i: int, k: int) -> RobotPose:
         """Pose of robot i at sample k."""
@@ -393,8 +403,8 @@ class ReplayScene:
         pts = [self.result.X_o[:, :3], self.result.X_d[:, :3]]
         stride = max(1, self.result.n_samples // 200)
         for i in range(self.n_robots):
-            for k in range(0, self.result.n_samples, stride):
-                pose = self.robot_pose(i, k)
+            for k in np.unique(self.drawable[::stride]):
+                pose = self.robot_pose(i, int(k))
                 pts.append(pose.points)
                 pts.append(pose.platform_p[None, :])
         allp = np.vstack(pts)
@@ -458,6 +468,14 @@ def scene_from_result(result: SimResult, where: str = "result") -> ReplayScene:
         attached = np.asarray(mask).astype(bool)
     else:
         attached = np.ones((n, N), dtype=bool)
+    finite = np.all(np.isfinite(result.X_o), axis=1)
+    for q in result.q:
+        finite &= np.all(np.isfinite(q), axis=1)
+    if not finite.any():
+        raise ConfigError(f"{where}/result.npz: no sample with finite q and X_o to draw")
+    index = np.where(finite, np.arange(n), -1)
+    drawable = np.maximum.accumulate(index)
+    drawable[drawable < 0] = int(np.argmax(finite))
     return ReplayScene(
         result=result,
         robots=robots,
@@ -466,6 +484,7 @@ def scene_from_result(result: SimResult, where: str = "result") -> ReplayScene:
         object_shape=object_shape(payload),
         events=_events(result.meta, N),
         attached=attached,
+        drawable=drawable,
     )
 
 
