@@ -178,7 +178,9 @@ def _parser() -> _Parser:
         "animate", parents=[common], help="render the run to a video (MP4 or GIF) with matplotlib"
     )
     anim.add_argument("result", metavar="RESULT_DIR")
-    anim.add_argument("--format", dest="video_format", default="mp4", help="mp4 (default) or gif")
+    anim.add_argument(
+        "--format", dest="video_format", default="mp4", metavar="mp4|gif", help="default: mp4"
+    )
     anim.add_argument(
         "--fps", type=float, default=25.0, help="frames per second of simulated time (default: 25)"
     )
