@@ -64,18 +64,14 @@ class AnimationFrame:
         res = scene.result
         lo, hi = scene.bounds()
         z = scene.floor_z
-        ax.add_collection3d(
-            Poly3DCollection(
-                [
-                    np.array(
-                        [[lo[0], lo[1], z], [hi[0], lo[1], z], [hi[0], hi[1], z], [lo[0], hi[1], z]]
-                    )
-                ],
-                facecolor="#e9e6df",
-                edgecolor="0.6",
-                alpha=0.6,
-            )
-        )
+        corners = [[lo[0], lo[1], z], [hi[0], lo[1], z], [hi[0], hi[1], z], [lo[0], hi[1], z]]
+        floor = Poly3DCollection([np.array(corners)], facecolor="#e9e6df", edgecolor="0.6")
+        # matplotlib orders 3-D collections by one depth each: a floor spanning the scene often
+        # counts as nearer than the robots standing on it and would cover them. Its depth is
+        # taken at a point far below it, which is far behind everything for a view from above.
+        floor.set_sort_zpos(z - 1e3 * float(np.max(hi - lo)))
+        ax.add_collection3d(floor)
+        self.floor = floor
         ax.plot(res.X_d[:, 0], res.X_d[:, 1], res.X_d[:, 2], "k--", lw=1.0, label="desired")
         (self.path,) = ax.plot([], [], [], "C3-", lw=1.2, label="actual")
         self.object = ObjectArtist(ax, scene.object_shape)
@@ -91,6 +87,13 @@ class AnimationFrame:
         ax.legend(loc="upper right", fontsize="small")
         self.title = self.fig.suptitle("", fontsize="medium")
         self.time: float | None = None
+        # Lines are not depth-sorted with the polygons, whose drawing order matplotlib assigns
+        # at draw time (the floor first): once it is known, put the lines just above the floor
+        # (else it hides them) and under the bodies (which then cover the arms' bases).
+        canvas: Any = self.canvas
+        canvas.draw()
+        for line in ax.get_lines():
+            line.set_zorder(self.floor.zorder + 0.5)
 
     def draw(self, time: float) -> NDArray[np.uint8]:
         """Draw the scene at ``time`` (the nearest recorded sample); returns RGB (h, w, 3)."""
