@@ -179,7 +179,15 @@ def _draw_robots(ax: Any, result: SimResult) -> None:
             artist.update(scene.robot_pose(i, k), released=scene.released(i, k))
         R, p = scene.object_pose(k)
         ObjectArtist(ax, scene.object_shape, alpha=0.7).update(R, p)
-        ax.text(p[0], p[1], p[2] + 0.35, f"{result.t[k]:.1f} s", fontsize="x-small", ha="center")
+        ax.text(
+            p[0],
+            p[1],
+            p[2] + 0.35,
+            f"{result.t[k]:.1f} s",
+            fontsize="x-small",
+            ha="center",
+            zorder=100,  # above the depth-sorted polygons, which would hide it
+        )
     lo, hi = scene.bounds()
     lo[2] = min(lo[2], 0.0)
     axis_limits(ax, lo, hi)
