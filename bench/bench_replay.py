@@ -4,9 +4,10 @@ Targets: under 20 MB, and open in under 3 s in headless Chromium on this machine
 brahmi2013 as it ships (12 s), saved without figures, unless a result directory is given.
 "Open" is measured two ways, each the median of a few fresh browsers:
 
-* in the page: ``performance.now()`` when the first frame has been rendered (the page's
-  ``comanipReplay.readyMs``: from the start of the navigation, through parsing the inlined viewer
-  and data, building the scene, to the first WebGL frame);
+* in the page: ``comanipReplay.readyMs``, ``performance.now()`` once the first full-size frame
+  is finished -- from the start of the navigation, through parsing the inlined viewer and data
+  and building the scene, to the first WebGL frame drawn (the page reads a pixel back, which
+  waits for SwiftShader to finish it);
 * from outside: wall time from the navigation command until the driver sees the page ready (adds
   the DevTools round trips of polling).
 
