@@ -356,3 +356,15 @@ def test_every_built_in_controller_satisfies_the_reconfigurable_protocol() -> No
         sc, _ = with_controller(built.scenario, name)
         ctrl = build(sc).make_controller()
         assert isinstance(ctrl, ReconfigurableController), name
+
+
+def test_metrics_carry_the_status_and_it_survives_save_and_load(tmp_path: Any) -> None:
+    from comanip.results import load_result, save_result
+
+    plant, ctrl = _LinePlant(fail=("singular", 0.05)), _ConstantForce()
+    r = simulate(plant, ctrl, _Hold(), _settings(), plant.initial())
+    assert r.status == "plant_singular" and r.metrics()["status"] == "plant_singular"
+    save_result(r, tmp_path / "r")
+    back = load_result(tmp_path / "r")
+    assert back.status == "plant_singular"
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["status"] == "plant_singular"

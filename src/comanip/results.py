@@ -21,7 +21,8 @@ result back, refusing a damaged folder with a one-line :class:`~comanip.errors.R
 
 metrics.json (a contract other tools read; more keys may be added, none removed)::
 
-    {"success": bool, "message": str, "wall_time_s": float,
+    {"status": str (comanip.status.RunStatus value), "success": bool, "message": str,
+     "wall_time_s": float,
      "error": {AXIS: {"rms", "max_abs", "final_abs", "rms_last_2s"}},
         AXIS in x, y, z, beta and position (the Euclidean norm of the x, y, z error)
      "peak_abs_torque": [[τ_R, τ_L, τ_1, ...] per robot],
@@ -244,6 +245,22 @@ class SimResult:
         """The scenario's name (or "result")."""
         return str(self.scenario.get("scenario", {}).get("name", "result"))
 
+    @property
+    def status(self) -> str:
+        """How the run ended: a :class:`comanip.status.RunStatus` value (``"completed"``,
+        ``"diverged"``, ``"plant_singular"``, ``"controller_singular"``, ``"event_failed"``,
+        ``"interrupted"``), from ``meta["outcome"]``; for a result saved before the status
+        existed, from its success and failure kind."""
+        outcome = self.meta.get("outcome")
+        if isinstance(outcome, Mapping) and isinstance(outcome.get("status"), str):
+            return str(outcome["status"])
+        if self.success:
+            return "completed"
+        failure = self.meta.get("failure")
+        kind = failure.get("kind") if isinstance(failure, Mapping) else None
+        legacy = {"diverged": "diverged", "singular": "plant_singular", "event": "event_failed"}
+        return legacy.get(str(kind), "interrupted" if kind == "interrupted" else "diverged")
+
     def metrics(self) -> dict[str, Any]:
         """The metrics of the module docstring (:func:`compute_metrics`)."""
         return compute_metrics(self)
@@ -343,6 +360,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         max=max(lo_all) if lo_all else None,
     )
     return {
+        "status": result.status,
         "success": bool(result.success),
         "message": result.message,
         "wall_time_s": float(result.wall_time_s),
