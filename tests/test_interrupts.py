@@ -37,6 +37,12 @@ def test_a_signal_during_the_run_saves_the_data_and_exits_128_plus_signal(
     for _attempt in range(4):
         out = tmp_path / f"run{_attempt}"
         p = _run_and_signal(out, signum, after)
+        if p.returncode == -signum and not p.stderr:
+            # Killed before the interpreter installed its handlers (a start under heavy load):
+            # nothing was printed or written; try again later into the run.
+            assert not out.exists()
+            after *= 2.0
+            continue
         assert p.returncode == code, (p.returncode, p.stderr)
         assert "Traceback" not in p.stderr and "internal error" not in p.stderr, p.stderr
         m = _INTERRUPTED.search(p.stderr)
