@@ -696,8 +696,10 @@ class MujocoPlant:
         qpos[qa] = math.atan2(R[2, 1], R[1, 1])
         qpos[qb] = math.atan2(R[0, 2], R[0, 0])
         d.qpos[:] = qpos
+        d.qvel[:] = qvel
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)  # mj_objectVelocity reads cvel
         w_tip = np.zeros(6)
         w_wrist = np.zeros(6)
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._index[i].tip_site, w_tip, 0)
@@ -867,6 +869,7 @@ class MujocoPlant:
         d.qvel[:] = state.qvel
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)  # mj_objectVelocity reads cvel
         out = np.zeros((self.n_robots, 2, 2))
         vel = np.zeros(6)
         for i, (robot, ix) in enumerate(zip(self.robots, self._index, strict=True)):
