@@ -131,37 +131,25 @@ def test_hold_torques_hold_both_plants_with_equal_wrenches(reference):
 def test_zero_torque_holds_closed_chain_like_pinocchio(reference):
     """Zero torque under gravity for 50 ms: the arms start to fall, both plants keep their grasps
     closed and the object moves the same (before any wheel unloads: the MuJoCo platform can
-    tip, the Pinocchio one cannot).
-
-    The comparison uses wrists of 1e-4 kg·m² (nearly the massless wrists of the Pinocchio
-    plant): the 1e-2 kg·m² of :data:`ACCURATE` (chosen for the weld's yaw stiffness) carries
-    a pitch moment I q̈ that shows in a free fall (q̈ of rad/s²) but not under control.
-    """
-    built, _ = reference
-    light_wrists = MujocoPlant(
-        built.robots, built.payload, settings=dataclasses.replace(ACCURATE, wrist_armature=1e-4)
-    )
-    stiff_yaw = reference[1]
+    tip, the Pinocchio one cannot); the soft constraints only take energy out."""
+    built, plant = reference
     tau = zero_tau(built)
     s_pin = built.initial_state
-    s_light = light_wrists.from_state(s_pin)
-    s_mj = stiff_yaw.from_state(s_pin)
-    energy0 = stiff_yaw.energy(s_mj)
+    s_mj = plant.from_state(s_pin)
+    energy0 = plant.energy(s_mj)
     for _ in range(50):
         s_pin = built.plant.step(s_pin, tau, 1e-3)
-        s_light = light_wrists.step(s_light, tau, 1e-3)
-        s_mj = stiff_yaw.step(s_mj, tau, 1e-3)
+        s_mj = plant.step(s_mj, tau, 1e-3)
     fall = abs(float(s_pin.X_o[2] - built.initial_state.X_o[2]))
     assert fall > 1e-3  # it does fall
-    assert np.max(np.abs(s_light.X_o - s_pin.X_o)) <= 1e-6
+    assert np.max(np.abs(s_mj.X_o - s_pin.X_o)) <= 1e-6
     assert np.max(np.abs(built.plant.grasp_residual(s_pin))) <= 1e-10
-    res = stiff_yaw.grasp_residual(s_mj)
+    res = plant.grasp_residual(s_mj)
     assert np.max(np.abs(res[:, :3])) <= 1e-8
     assert np.max(np.abs(res[:, 3])) <= 1e-7
-    # A passive system: the soft constraints' damping can only take energy out.
-    energy1 = stiff_yaw.energy(s_mj)
+    energy1 = plant.energy(s_mj)
     assert energy1 <= energy0 + 1e-9
-    assert energy0 - energy1 <= 1e-4
+    assert energy0 - energy1 <= 1e-5
 
 
 def test_step_is_a_function_of_the_state(reference):
@@ -197,12 +185,7 @@ def test_release_and_attach(reference):
 def test_with_payload_inertia_agrees_with_pinocchio(reference):
     """A three times heavier object in both plants, under the hold torques of the light one:
     the robots' grasps carry the same net load in both (the object starts to fall)."""
-    built, _ = reference
-    # Light wrists (see test_zero_torque_holds_closed_chain_like_pinocchio): the heavier object
-    # accelerates, and so do the arms.
-    plant = MujocoPlant(
-        built.robots, built.payload, settings=dataclasses.replace(ACCURATE, wrist_armature=1e-4)
-    )
+    built, plant = reference
     old = plant.payload_inertia
     new = RigidBodyInertia(3.0 * old.mass, old.com, old.inertia)
     heavier = plant.with_payload_inertia(new)

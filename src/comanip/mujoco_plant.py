@@ -100,7 +100,7 @@ _METHODS = {
     "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
     "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
 }
-_LIGHT_MASS = 1e-6  # kg: bodies that only carry a DoF (wheels, wrists)
+_LIGHT_MASS = 1e-9  # kg: bodies that only carry a DoF (wheels, wrists)
 _INITIAL_SINK = 1e-10  # m: initial penetration of the wheels and casters into the floor
 
 
@@ -131,21 +131,23 @@ class MujocoSettings:
         Rotational inertia on the wheel and wrist hinges, kg·m².
     """
 
-    max_timestep: float = 1e-3
+    max_timestep: float = 5e-4
     solver: str = "newton"
     iterations: int = 200
     tolerance: float = 1e-12
-    weld_solref: tuple[float, float] = (0.002, 1.0)
+    weld_solref: tuple[float, float] = (0.001, 1.0)
     weld_solimp: tuple[float, float, float, float, float] = (0.9999, 0.9999, 0.001, 0.5, 2.0)
-    contact_solref: tuple[float, float] = (0.002, 1.0)
+    contact_solref: tuple[float, float] = (0.001, 1.0)
     contact_solimp: tuple[float, float, float, float, float] = (0.9999, 0.9999, 0.001, 0.5, 2.0)
     friction: float = 1.0
+    friction_damping: float | None = 4000.0
     cone: str = "elliptic"
     impratio: float = 10.0
+    refsafe: bool = True
     noslip_iterations: int = 20
     noslip_tolerance: float = 1e-12
     wheel_armature: float = 1e-4
-    wrist_armature: float = 1e-2
+    wrist_armature: float = 1e-4
 
     def __post_init__(self) -> None:
         positive = ("max_timestep", "tolerance", "friction", "impratio", "noslip_tolerance")
@@ -153,6 +155,11 @@ class MujocoSettings:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
                 raise ConfigError(f"MujocoSettings.{name}: expected a number > 0, got {value!r}")
+        damping = self.friction_damping
+        if damping is not None and not (np.isfinite(damping) and damping > 0.0):
+            raise ConfigError(
+                f"MujocoSettings.friction_damping: expected None or a number > 0, got {damping!r}"
+            )
         for name in ("wheel_armature", "wrist_armature"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
@@ -188,6 +195,7 @@ MUJOCO_DEFAULTS = MujocoSettings(
     friction=1.0,
     cone="pyramidal",
     impratio=1.0,
+    friction_damping=None,
     noslip_iterations=0,
     noslip_tolerance=1e-6,
 )
@@ -263,10 +271,7 @@ def _robot_xml(i: int, robot: MobileManipulator, s: MujocoSettings) -> str:
     # Casters symmetric about the mass centre, so the platform's weight rests on all four.
     caster_x = 2.0 * cx if abs(cx) > 1e-9 else r
     rc = 0.1 * r
-    wheel_solver = (
-        f'solref="{_fmt(s.contact_solref)}" solimp="{_fmt(s.contact_solimp)}" '
-        f'friction="{s.friction!r} 0 0"'
-    )
+
     lines = [
         f'<body name="r{i}_platform">',
         f'<freejoint name="r{i}_root"/>',
@@ -280,13 +285,12 @@ def _robot_xml(i: int, robot: MobileManipulator, s: MujocoSettings) -> str:
             f'armature="{s.wheel_armature!r}"/>',
             _light_inertial(),
             f'<geom name="r{i}_wheel_{side}" type="sphere" size="{r!r}" contype="0" '
-            f'conaffinity="1" condim="3" {wheel_solver}/>',
+            'conaffinity="0"/>',
             "</body>",
         ]
     lines.append(
         f'<geom name="r{i}_caster" type="sphere" size="{rc!r}" '
-        f'pos="{caster_x!r} 0 {-(r - rc)!r}" contype="0" conaffinity="1" condim="1" '
-        f'solref="{_fmt(s.contact_solref)}" solimp="{_fmt(s.contact_solimp)}"/>'
+        f'pos="{caster_x!r} 0 {-(r - rc)!r}" contype="0" conaffinity="0"/>'
     )
     depth = 0
     for k, (joint, link) in enumerate(zip(robot.arm.joints, robot.arm.links, strict=True)):
@@ -345,6 +349,20 @@ def mjcf(
                 f"robot {robot.name!r}: wheel_radius {robot.platform.wheel_radius} differs from "
                 f"{-floor_z}; the MuJoCo plant needs one floor for every platform plane z = 0"
             )
+    soft = f'solref="{_fmt(s.contact_solref)}" solimp="{_fmt(s.contact_solimp)}"'
+    if s.friction_damping is not None:
+        # Direct (negative) solref for the friction rows: reference acceleration −b·v_slip.
+        soft += f' solreffriction="0 {-s.friction_damping!r}"'
+    mu = f'friction="{s.friction!r} {s.friction!r} 0 0 0"'
+    pairs = "\n".join(
+        line
+        for i in range(len(robots))
+        for line in (
+            f'<pair geom1="floor" geom2="r{i}_wheel_R" condim="3" {mu} {soft}/>',
+            f'<pair geom1="floor" geom2="r{i}_wheel_L" condim="3" {mu} {soft}/>',
+            f'<pair geom1="floor" geom2="r{i}_caster" condim="1" {soft}/>',
+        )
+    )
     welds = "\n".join(
         f'<weld name="grasp{i}" site1="g{i}_wrist" site2="r{i}_tip" '
         f'solref="{_fmt(s.weld_solref)}" solimp="{_fmt(s.weld_solimp)}"/>'
@@ -357,13 +375,15 @@ def mjcf(
   iterations="{s.iterations}" tolerance="{s.tolerance!r}"
   cone="{s.cone}" impratio="{s.impratio!r}" jacobian="dense"
   noslip_iterations="{s.noslip_iterations}" noslip_tolerance="{s.noslip_tolerance!r}"/>
+{"" if s.refsafe else '<option><flag refsafe="disable"/></option>'}
 <worldbody>
-<geom name="floor" type="plane" size="0 0 1" pos="0 0 {floor_z!r}" contype="1" conaffinity="0"
-  condim="1" friction="{s.friction!r} 0 0"
-  solref="{_fmt(s.contact_solref)}" solimp="{_fmt(s.contact_solimp)}"/>
+<geom name="floor" type="plane" size="0 0 1" pos="0 0 {floor_z!r}" contype="0" conaffinity="0"/>
 {chr(10).join(_robot_xml(i, r, s) for i, r in enumerate(robots))}
 {_object_xml(payload, s)}
 </worldbody>
+<contact>
+{pairs}
+</contact>
 <equality>
 {welds}
 </equality>
@@ -849,7 +869,10 @@ class MujocoPlant:
             a, b = self._wrist_site[i], ix.tip_site
             out[i, 0] = float(np.linalg.norm(d.site_xpos[a] - d.site_xpos[b]))
             R = d.site_xmat[a].reshape(3, 3).T @ d.site_xmat[b].reshape(3, 3)
-            out[i, 1] = math.acos(max(-1.0, min(1.0, 0.5 * (float(np.trace(R)) - 1.0))))
+            # atan2 of (sin, cos) of the rotation angle: acos of the trace alone loses the
+            # small angles below ~1e-8 rad to rounding.
+            sin = 0.5 * math.hypot(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+            out[i, 1] = math.atan2(sin, 0.5 * (float(np.trace(R)) - 1.0))
         return out
 
     def lateral_velocities(self, state: MujocoState) -> FloatArray:
