@@ -423,6 +423,7 @@ def test_controller_step_equals_pure_recursion(n_robots: int | str, name: str) -
         robots, payload, q = assembled(n_robots)
     c = make_controller(name, robots, payload, brahmi2013_trajectory())
     assert isinstance(c, PaperVDC | ZhuVDC)
+    c.start_tolerance = np.inf  # random measurements: the algebra, not a start
     m = random_measurement(robots, q, rng, 0.0)
     c.reset(m)
     for k in range(3):  # a few steps, so that θ̂ has moved away from θ̂(0)

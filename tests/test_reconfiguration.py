@@ -201,6 +201,9 @@ def test_inactive_grasp_changes_only_the_load_distribution(
         )
 
     m = random_measurement(q, rng)
+    full.start_tolerance = sub.start_tolerance = (
+        np.inf
+    )  # random measurements: the algebra, not a start
     full.reset(m)
     sub.reset(restrict(m))
     for i in inactive:
@@ -232,6 +235,7 @@ def test_inactive_robot_feeds_back_its_own_grasp_position() -> None:
     robots, payload, q = system(3)
     plant = Plant(robots, payload)
     c = vdc(robots, payload)
+    c.start_tolerance = np.inf  # random measurements: the algebra, not a start
     m = random_measurement(q, rng)
     c.reset(m)
     c.set_grasp_active(1, False)
@@ -286,6 +290,7 @@ def test_robot_not_commanded_gets_no_torque_and_frozen_estimates() -> None:
     rng = np.random.default_rng(4)
     robots, payload, q = system(3)
     c = vdc(robots, payload)
+    c.start_tolerance = np.inf  # random measurements: the algebra, not a start
     m = random_measurement(q, rng)
     c.reset(m)
     c.on_event("release", 1, 0.4)
@@ -301,7 +306,8 @@ def test_robot_not_commanded_gets_no_torque_and_frozen_estimates() -> None:
     q_bad = list(m.q)
     q_bad[1] = q_bad[1].copy()
     q_bad[1][4] = np.pi / 2  # cos q2 = 0
-    c.step(m.t, Measurement(m.t, tuple(q_bad), m.zeta, m.X_o, m.V_o))
+    t_next = m.t + 3e-3  # the next control step
+    c.step(t_next, Measurement(t_next, tuple(q_bad), m.zeta, m.X_o, m.V_o))
     c.on_event("attach", 1, 0.5)
     assert all(c.grasp_active) and all(c.robot_commanded)
     c.on_event("payload_change", 0, 0.6)  # not announced to controllers: ignored
@@ -315,6 +321,7 @@ def test_grasp_pd_shares_the_weight_over_the_active_grasps() -> None:
     robots, payload, q = system(3)
     pd = make_controller("pd", robots, payload, brahmi2013_trajectory())
     assert isinstance(pd, GraspPD)
+    pd.start_tolerance = np.inf  # random measurements: the algebra, not a start
     m = random_measurement(q, rng)
     pd.reset(m)
     pd.set_grasp_active(0, False)

@@ -18,6 +18,7 @@ __all__ = [
     "Hold",
     "PiecewiseQuintic",
     "QuinticSinusoid",
+    "Shifted",
     "Trajectory",
     "brahmi2013_trajectory",
     "quintic_blend",
@@ -94,6 +95,21 @@ class QuinticSinusoid:
                 k * np.cos(k * s) * dds - k * k * np.sin(k * s) * ds * ds
             )
         return X, V, A
+
+
+@dataclass(frozen=True)
+class Shifted:
+    """Another trajectory started at ``start_time``: ``evaluate(t) = inner.evaluate(t −
+    start_time)`` (with a :class:`QuinticSinusoid` or :class:`PiecewiseQuintic` inside, it holds
+    its start pose before then). For a controller told to go at ``start_time``
+    (:meth:`comanip.control.base.MeasurementContract.set_trajectory`)."""
+
+    inner: Trajectory
+    start_time: float
+
+    def evaluate(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The inner trajectory at ``t − start_time``."""
+        return self.inner.evaluate(t - self.start_time)
 
 
 @dataclass(frozen=True)

@@ -23,15 +23,20 @@ from numpy.typing import ArrayLike, NDArray
 from comanip.adaptation import ParameterBounds, parameter_bounds
 from comanip.errors import ConfigError, DimensionError
 from comanip.interfaces import Controller, ReconfigurableController
-from comanip.payload import Payload
+from comanip.payload import Payload, grasp_poses
 from comanip.rigid_body import N_PARAMETERS
 from comanip.robots.description import MobileManipulator
-from comanip.signals import ControllerDiagnostics
+from comanip.robots.kinematics import grasp_pose
+from comanip.signals import ControllerDiagnostics, Measurement
+from comanip.spatial import wrap_angle
+from comanip.trajectories import Trajectory
 
 __all__ = [
+    "DEFAULT_START_TOLERANCE",
     "BodyEstimate",
     "Controller",
     "ControllerDiagnostics",
+    "MeasurementContract",
     "ReconfigurableController",
     "TruthEstimates",
     "default_estimates",
@@ -39,6 +44,10 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+DEFAULT_START_TOLERANCE = 1e-3
+"""Largest distance (m) and yaw error (rad) between a robot's measured grasp frame and its grasp
+on the measured object that :meth:`MeasurementContract.check_start` accepts."""
 
 
 def _float_array(value: ArrayLike, name: str) -> FloatArray:
@@ -240,3 +249,133 @@ def default_estimates(
     return estimates_from_truth(
         TruthEstimates.from_models(robots, payload), initial_factor, rho, low, high, margin
     )
+
+
+class MeasurementContract:
+    """What every built-in controller checks of the measurements it is driven with.
+
+    * :meth:`check_start` (called by ``reset``): every robot's grasp frame, computed from its
+      measured ``q`` with the controller's own kinematics, lies within :attr:`start_tolerance`
+      (m, and rad for the yaw) of its grasp on the measured object -- robots given in another
+      order than the payload's grasps, or a start that does not fit the grasp geometry, are
+      refused with a :class:`~comanip.errors.ConfigError` naming the robot and the distance.
+      Robots whose grasp the caller will open (``set_grasp_active(i, False)`` after ``reset``)
+      must stand at their grasp too, or be listed in :attr:`open_at_start`.
+    * :meth:`time_step` (called by ``step``): consecutive steps are one control period apart
+      (to 1e-6 of it); another interval is refused unless :attr:`adapt_time_step` is True, in
+      which case the controller integrates over the actual interval.
+    * :meth:`set_trajectory`: the desired trajectory may be replaced between steps (hold a pose
+      while another simulator settles, then go).
+
+    Attributes
+    ----------
+    start_tolerance : float
+        See :meth:`check_start` (default :data:`DEFAULT_START_TOLERANCE`).
+    adapt_time_step : bool
+        Accept steps at any positive interval (default False: refuse).
+    open_at_start : frozenset of int
+        Robots exempt from the start check (their grasp is open at the start).
+    """
+
+    robots: tuple[MobileManipulator, ...]
+    payload: Payload
+    trajectory: Trajectory
+    start_tolerance: float = DEFAULT_START_TOLERANCE
+    adapt_time_step: bool = False
+    open_at_start: frozenset[int] = frozenset()
+    _last_step_t: float | None = None
+
+    @property
+    def period(self) -> float:  # pragma: no cover - every controller overrides it
+        """Control period, s."""
+        raise NotImplementedError
+
+    def check_start(self, measurement: Measurement) -> None:
+        """Refuse a start that does not fit the grasp geometry (class docstring).
+
+        Raises
+        ------
+        ConfigError
+            Naming the first robot whose grasp frame is farther than ``start_tolerance`` from its
+            grasp, the distance, and the grasp it is closest to when that is another one.
+        """
+        tol = float(self.start_tolerance)
+        X_o = np.asarray(measurement.X_o, dtype=float)
+        targets = grasp_poses(self.payload, X_o)
+        k = self.payload.task_dim
+        for i, robot in enumerate(self.robots):
+            if i in self.open_at_start:
+                continue
+            pose = grasp_pose(robot, np.asarray(measurement.q[i], dtype=float), k)
+            distance = float(np.linalg.norm(pose[:3] - targets[i, :3]))
+            yaw_error = abs(float(wrap_angle(pose[3] - targets[i, 3]))) if k == 4 else 0.0
+            if distance <= tol and yaw_error <= tol:
+                continue
+            gaps = np.linalg.norm(targets[:, :3] - pose[:3], axis=1)
+            nearest = int(np.argmin(gaps))
+            hint = (
+                f"; it is {gaps[nearest]:.3g} m from grasp {nearest} (robots in another order "
+                "than the payload's grasps?)"
+                if nearest != i and gaps[nearest] <= tol
+                else ""
+            )
+            raise ConfigError(
+                f"reset: robot {i} ({robot.name!r}): its grasp frame is {distance:.3g} m and "
+                f"{yaw_error:.3g} rad from grasp {i} of the measured object; allowed "
+                f"start_tolerance {tol:g}{hint}"
+            )
+
+    def time_step(self, t: float) -> float:
+        """The interval since the previous step (the period at the first step after ``reset``).
+
+        Raises
+        ------
+        ConfigError
+            If the interval is not one period (to 1e-6 of it) and ``adapt_time_step`` is False,
+            or if t does not advance.
+        """
+        T = float(self.period)
+        last = self._last_step_t
+        self._last_step_t = float(t)
+        if last is None:
+            return T
+        dt = float(t) - last
+        if self.adapt_time_step and dt > 0.0:
+            return dt
+        if abs(dt - T) > 1e-6 * T:
+            self._last_step_t = last  # a refused step leaves the controller as it was
+            raise ConfigError(
+                f"step: t = {t:.9g} s is {dt:.6g} s after the previous step, but the control "
+                f"period is {T:g} s; call step once per period, or set adapt_time_step = True "
+                "to integrate over the actual interval"
+            )
+        return T
+
+    def _forget_time(self) -> None:
+        self._last_step_t = None
+
+    def set_trajectory(self, trajectory: Trajectory) -> None:
+        """Replace the desired object trajectory; the next step follows it (no other state
+        changes: estimates, grasp activity and the time check carry on).
+
+        Raises
+        ------
+        ConfigError
+            If ``trajectory`` has no ``evaluate(t)`` giving pose, velocity and acceleration of
+            the task's dimension.
+        """
+        evaluate = getattr(trajectory, "evaluate", None)
+        if not callable(evaluate):
+            raise ConfigError(
+                f"set_trajectory: trajectory must have evaluate(t), got {type(trajectory).__name__}"
+            )
+        t = 0.0 if self._last_step_t is None else self._last_step_t
+        k = self.payload.task_dim
+        values = evaluate(t)
+        shapes = [np.shape(v) for v in values]
+        if len(values) != 3 or shapes[0] not in ((k,), (12,)) or shapes[1] != (k,):
+            raise ConfigError(
+                f"set_trajectory: evaluate(t) must return (pose, velocity, acceleration) of the "
+                f"{k}-D task, got shapes {shapes}"
+            )
+        self.trajectory = trajectory

@@ -34,7 +34,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comanip.control._batch import ChainBatch, grasp_kinematics_4dof, load_share_4dof
-from comanip.control.base import BodyEstimate, ControllerDiagnostics, TruthEstimates
+from comanip.control.base import (
+    BodyEstimate,
+    ControllerDiagnostics,
+    MeasurementContract,
+    TruthEstimates,
+)
 from comanip.control.reconfig import GraspActivity, active_load_share
 from comanip.control.vdc import PaperVDC, VDCSettings
 from comanip.errors import ConfigError, DimensionError
@@ -160,7 +165,7 @@ class PDSettings:
             object.__setattr__(self, "load_weights", w)
 
 
-class GraspPD(GraspActivity):
+class GraspPD(MeasurementContract, GraspActivity):
     """Grasp-level PD plus gravity compensation (module docstring).
 
     Parameters
@@ -224,23 +229,29 @@ class GraspPD(GraspActivity):
 
     def reset(self, measurement: Measurement) -> None:
         """Forget the last diagnostics; every grasp active and every robot commanded again
-        (checks the number of robots)."""
+        (checks the number of robots and that the start fits the grasp geometry,
+        :meth:`~comanip.control.base.MeasurementContract.check_start`)."""
         if len(measurement.q) != self._N or len(measurement.zeta) != self._N:
             raise DimensionError(
                 f"measurement must hold one q and one zeta per robot ({self._N}), got "
                 f"{len(measurement.q)} and {len(measurement.zeta)}"
             )
+        self.check_start(measurement)
+        self._forget_time()
         self._last = None
         self._reset_activity()
 
     def step(self, t: float, measurement: Measurement) -> Command:
-        """The PD command at time t."""
+        """The PD command at time t (refuses a time step other than the period unless
+        ``adapt_time_step``: a PD has no state to integrate, but a caller at another rate than
+        it was tuned for should know)."""
         m = measurement
         if len(m.q) != self._N or len(m.zeta) != self._N:
             raise DimensionError(
                 f"measurement must hold one q and one zeta per robot ({self._N}), got "
                 f"{len(m.q)} and {len(m.zeta)}"
             )
+        self.time_step(t)
         st = self.settings
         g = st.gravity
         X_o = np.asarray(m.X_o, dtype=float)

@@ -60,7 +60,7 @@ from comanip.control._batch import (
     load_share_4dof,
     regressor_batch,
 )
-from comanip.control.base import BodyEstimate, ControllerDiagnostics
+from comanip.control.base import BodyEstimate, ControllerDiagnostics, MeasurementContract
 from comanip.control.reconfig import GraspActivity, active_internal_part, active_load_share
 from comanip.control.recursion import (
     backward_recursion,
@@ -353,13 +353,17 @@ class _StepRecord:
         raise IndexError(i)
 
 
-class _VDCBase(GraspActivity):
+class _VDCBase(MeasurementContract, GraspActivity):
     """The common VDC step; subclasses choose the feedback (see the module docstring).
 
     Reconfiguration at run time (:class:`~comanip.control.reconfig.GraspActivity`):
     ``set_grasp_active``, ``set_robot_commanded`` and ``on_event`` change only the load
     distribution, the position feedback of an inactive robot's own grasp, and which robots are
     commanded; the per-robot VDC parts are never rebuilt.
+
+    The measurement contract (:class:`~comanip.control.base.MeasurementContract`): ``reset``
+    refuses a start that does not fit the grasp geometry, ``step`` a time step other than the
+    period (unless ``adapt_time_step``), and ``set_trajectory`` replaces the desired motion.
     """
 
     def __init__(
@@ -513,6 +517,9 @@ class _VDCBase(GraspActivity):
         }
 
         self._theta_hat = self._theta0.copy()
+        # (θ̂ used, Yᵀ(V_r − V)) of the last step, to redo its update over the actual interval
+        # when adapt_time_step is on.
+        self._pending_update: tuple[FloatArray, FloatArray] | None = None
         self._last: _StepRecord | None = None
         self._prev_zeta: tuple[FloatArray, ...] | None = None
         self._prev_t: float | None = None
@@ -568,8 +575,20 @@ class _VDCBase(GraspActivity):
 
     def reset(self, measurement: Measurement) -> None:
         """Back to θ̂(0), every grasp active and every robot commanded; forget the previous
-        step (checks the measurement's shapes)."""
+        step. Checks the measurement's shapes and that the start fits the grasp geometry
+        (:meth:`~comanip.control.base.MeasurementContract.check_start`).
+
+        Raises
+        ------
+        DimensionError
+            On a measurement of the wrong shapes.
+        ConfigError
+            If a robot's grasp frame is farther than ``start_tolerance`` from its grasp.
+        """
         self._check_measurement(measurement)
+        self.check_start(measurement)
+        self._forget_time()
+        self._pending_update = None
         self._reset_activity()
         self._theta_hat = self._theta0.copy()
         self._f_internal = np.zeros_like(self._f_internal)
@@ -578,9 +597,22 @@ class _VDCBase(GraspActivity):
         self._prev_t = None
 
     def step(self, t: float, measurement: Measurement) -> Command:
-        """Torques for time t (module docstring, steps 1-6)."""
+        """Torques for time t (module docstring, steps 1-6).
+
+        Raises
+        ------
+        ConfigError
+            If t is not one period after the previous step and ``adapt_time_step`` is False.
+        """
         m = measurement
         self._check_measurement(m)
+        dt = self.time_step(t)
+        if self._pending_update is not None and dt != self._period:
+            # The last update assumed one period; redo it over the interval that passed.
+            theta_prev, s_prev = self._pending_update
+            self._theta_hat = projected_step(
+                theta_prev.ravel(), s_prev.ravel(), self._rho, self._bounds, dt
+            ).reshape(theta_prev.shape)
         N, k, grav = self._N, self._k, self.gravity
         X_o = np.asarray(m.X_o, dtype=float)
         V_o = np.asarray(m.V_o, dtype=float)
@@ -704,6 +736,8 @@ class _VDCBase(GraspActivity):
             self._theta_hat = projected_step(
                 theta_used.ravel(), s_theta.ravel(), self._rho, self._bounds, self._period
             ).reshape(theta_used.shape)
+            if self.adapt_time_step:
+                self._pending_update = (theta_used.copy(), s_theta.copy())
 
         zetas = tuple(np.array(z, dtype=float) for z in m.zeta)
         dzeta_est = None
