@@ -133,3 +133,16 @@ def test_set_trajectory_refuses_a_wrong_dimension(built):
         c.set_trajectory(Hold(np.zeros(3)))
     with pytest.raises(ConfigError, match="set_trajectory"):
         c.set_trajectory(object())  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_heading_may_wrap(built, name):
+    """The Measurement contract: a heading 2π off gives the same command."""
+    m = start(built)
+    m = dataclasses.replace(m, V_o=np.array([0.01, -0.02, 0.01, 0.03]))
+    wrapped = dataclasses.replace(m, q=tuple(qi + np.array([0, 0, 2 * np.pi, 0, 0]) for qi in m.q))
+    a, b = controller(built, name), controller(built, name)
+    a.reset(m)
+    b.reset(wrapped)
+    for x, y in zip(a.step(0.0, m).tau, b.step(0.0, wrapped).tau, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9)

@@ -314,7 +314,9 @@ def internal_wrench_basis(payload: Payload, pose: ArrayLike) -> FloatArray:
 
 
 def internal_part(payload: Payload, pose: ArrayLike, f: ArrayLike) -> FloatArray:
-    """The internal part ``f - W⁺ W f`` of stacked grasp wrenches f (equal-sharing W⁺)."""
+    """The internal part ``f - W⁺ W f`` of stacked grasp wrenches f, with the Moore-Penrose
+    (equal-sharing) W⁺: the orthogonal projection onto the internal wrenches. Why this inverse
+    and not another: docs/own_simulator.md, "Which internal wrench the metrics report"."""
     fv = np.asarray(f, dtype=float)
     k, N = payload.task_dim, payload.n_grasps
     if fv.shape != (k * N,):
@@ -327,8 +329,9 @@ def internal_part(payload: Payload, pose: ArrayLike, f: ArrayLike) -> FloatArray
 def internal_wrenches(
     payload: Payload, X_o: FloatArray, f: FloatArray, attached: FloatArray | None = None
 ) -> FloatArray:
-    """The internal part ``f - W⁺ W f`` (equal-sharing W⁺, :func:`internal_part`) of every
-    sample's grasp wrenches at once (the batched form of :func:`internal_part`).
+    """The internal part ``f - W⁺ W f`` (Moore-Penrose, equal-sharing W⁺, :func:`internal_part`;
+    the definition the metrics and figures use, docs/own_simulator.md) of every sample's grasp
+    wrenches at once (the batched form of :func:`internal_part`).
 
     Parameters
     ----------

@@ -23,6 +23,7 @@ metrics.json (a contract other tools read; more keys may be added, none removed)
         AXIS in x, y, z, beta and position (the Euclidean norm of the x, y, z error)
      "peak_abs_torque": [[τ_R, τ_L, τ_1, ...] per robot],
      "peak_internal_wrench_norm": float,     max over t of |internal part of all grasp wrenches|
+                                             (f − W⁺ W f, Moore-Penrose W⁺: docs/own_simulator.md)
      "peak_grasp_wrench_norm": float,        max over t of |all grasp wrenches|
      "max_grasp_residual": float,            max over t, grasps and axes of |residual|
      "theta_hat": {"at_bounds": int,         final θ̂ entries at a projection bound

@@ -18,7 +18,31 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Measurement:
-    """What a controller may measure at time t.
+    """What a controller may measure at time t: the contract every comanip controller assumes.
+
+    Whatever produces it (comanip's Pinocchio or MuJoCo plant, another simulator, a robot's
+    state estimator) must follow these conventions; docs/own_simulator.md has a worked example.
+
+    * Units: SI (m, rad, s, m/s, rad/s, N, N·m). World frame W: z up, gravity along −z.
+    * Robots in the order of the payload's grasps (robot i holds grasp i); ``reset`` refuses a
+      start whose grasp frames do not fit the object's grasps.
+    * ``q[i] = (x, y, heading, q_1..n)``: (x, y) the world position of the platform frame P's
+      origin, the axle midpoint (not the mass centre); heading the yaw of P's x axis (forward),
+      in rad; it may be wrapped to (−π, π] or continuous, the controllers use only its sine and
+      cosine. ``q_1..n`` the arm joint positions, with the signs of the description's axes
+      (for the reference arm: joint 1 about the vertical, positive counter-clockwise seen from
+      above; joint 2 positive raises the tip).
+    * ``zeta[i] = (v, ω, q̇_1..n)``: v the velocity of P's origin along P's x axis (forward
+      speed, m/s), ω the world-z angular velocity of the platform (rad/s), the joint rates. These
+      are the platform's own velocities (from odometry or the state estimate), not the wheel
+      rates; a lateral slip, if any, is not part of the measurement (the controllers assume none).
+    * Wheel order of the command: ``(τ_R, τ_L, τ_1..n)``, right wheel first (the wheel at −y of
+      P), positive torque drives forward; ``F_v = (τ_R + τ_L)/r``, ``M_ω = b (τ_R − τ_L)/r``.
+    * ``X_o = (x, y, z, β)``: the object's mass centre in W and its yaw (4-DoF task; wrapping is
+      fine, errors are wrapped); ``V_o = (ẋ, ẏ, ż, β̇)``: world-aligned linear velocity of the
+      mass centre and the yaw rate.
+    * ``t`` is the time of the measurement; ``step(t, measurement)`` is called once per control
+      period with t advancing by exactly the period (or ``adapt_time_step`` is set).
 
     Attributes
     ----------
@@ -33,7 +57,8 @@ class Measurement:
     V_o : ndarray
         World-aligned object velocity (``(ẋ, ẏ, ż, β̇)`` for the 4-DoF task).
     grasp_wrenches : ndarray or None
-        Optional measured grasp wrenches, shape (N, k): what each robot applies to the object.
+        Optional measured grasp wrenches, shape (N, k): what each robot applies to the object,
+        world-aligned at the grasp point, ``(f_x, f_y, f_z, m_z)``.
     """
 
     t: float
