@@ -11,14 +11,20 @@ The generated MJCF (:func:`mjcf`)
 * A floor plane at ``z = −r`` (the platform frame P, at the axle midpoint, moves in z = 0).
 * Per robot, the platform is a free body (frame P) carrying its true inertia. Two driven wheels
   -- spheres of radius r on hinges about P's y axis at ``(0, ∓b, 0)``, right wheel first -- touch
-  the floor with sliding friction (``condim = 3``); two passive casters -- frictionless spheres
-  (``condim = 1``) at ``(2 c_x, ±b)`` with ``c_x`` the platform's mass-centre x -- carry the rest
-  of the weight. No-slip is therefore NOT a constraint here: it holds while the friction cone
+  the floor with sliding friction (``condim = 3``); one passive caster -- a frictionless sphere
+  (``condim = 1``) at ``(2 c_x, 0)`` with ``c_x`` the platform's mass-centre x -- carries the rest
+  of the weight. Three supports make the normal forces statically determinate, so MuJoCo's
+  solution is the physical one from the first step (with four, the soft solver's share at
+  t = 0 left both wheels without load, hence without friction). The platforms start 1e-10 m into
+  the floor: MuJoCo drops a contact at a distance of exactly 0. Unlike the Pinocchio plant's
+  planar joint, the platform can tip: with zero torques the falling arms lift a wheel after
+  about 0.1 s. No-slip is therefore NOT a constraint here: it holds while the friction cone
   does, and the lateral slip is measured (:meth:`MujocoPlant.wheel_slip`).
 * Wheels are massless in the descriptions (DESIGN §3); MuJoCo needs an inertia on every moving
   DoF, so each wheel has ``wheel_armature`` (1e-4 kg·m², i.e. 8e-4 kg of extra forward mass and
-  2e-4 kg·m² of extra yaw inertia for r = b = 0.5 m, against 8 kg and 19 kg·m²) and a 1e-6 kg
-  body.
+  2e-4 kg·m² of extra yaw inertia for r = b = 0.5 m, against 8 kg and 19 kg·m²) and a 1e-9 kg
+  body. The contacts are explicit ``<pair>`` s (wheels, caster with the floor), so that the
+  friction rows can have their own ``solreffriction``.
 * The arm chain: one body per link at ``mount ∘ origin`` (first joint) or ``origin``, a hinge or
   slide about the description's axis, the link's true inertia; a site ``r{i}_tip`` at
   ``arm.tip``.
@@ -32,8 +38,11 @@ The generated MJCF (:func:`mjcf`)
   (``<weld site1 site2>``). The weld's 6 rows with the 2 passive hinges leave the 4 constraints
   of the grasp task: position and the moment about the vertical pass, roll and pitch moments
   do not. For a tip frame without roll (a yaw joint followed by pitch joints, as the reference
-  arm) this is the Pinocchio plant's grasp constraint exactly. The wrist bodies have 1e-6 kg and
-  ``wrist_armature`` on their hinges.
+  arm) this is the Pinocchio plant's grasp constraint exactly. The wrist bodies have 1e-9 kg and
+  ``wrist_armature`` (1e-4 kg·m²) on their hinges: MuJoCo scales a row's softness by a per-body
+  estimate of its inverse inertia, so a wrist much lighter makes the weld's yaw row soft, and
+  a much heavier one carries a pitch moment I q̈ the 4-DoF model does not have (1e-2 kg·m²
+  put the oracle's z error at 16× the Pinocchio plant's).
 
 Conventions (equal to the Pinocchio plant's; tested)
 -----------------------------------------------------
@@ -50,14 +59,26 @@ the object's 4 joints (which is ``W_i f_i``), moved from the mass centre to the 
 Solver settings
 ---------------
 :class:`MujocoSettings` holds every choice that decides the accuracy; :data:`ACCURATE` is the
-default and :data:`MUJOCO_DEFAULTS` are MuJoCo's own values (for the comparison table in
-docs/mujoco.md). A soft MuJoCo constraint settles where ``k e = (1 − d)/d · a₀`` (a₀ the
-acceleration the constraint holds back, d the impedance, k ≈ 1/timeconst²); MuJoCo's defaults
-(timeconst 0.02 s, d = 0.9–0.95) leave grasp errors of 1e-4 m and wheel creep under load. The
-accurate settings use d = 0.9999 (MuJoCo's largest), timeconst 2 ms for welds and contacts (two
-plant steps: MuJoCo's advice for a stable constraint), the Newton solver to 1e-12, elliptic
-friction cones with ``impratio`` 10 (friction as stiff as the normal direction) and 20 noslip
-iterations (MuJoCo's post-solve that removes the soft creep of friction within the cone).
+default and :data:`MUJOCO_DEFAULTS` are MuJoCo's own values (docs/mujoco.md compares them). Two
+properties of MuJoCo's soft constraints set the numbers:
+
+* A constraint row settles where its stiffness balances the fraction ``(1 − d)`` of the load
+  that the impedance d lets through: a position residual of about ``(1 − d)/d · a₀ · tc²`` (a₀
+  the acceleration the row holds back, tc the time constant). MuJoCo's defaults (tc = 20 ms,
+  d = 0.9–0.95) leave grasp errors of 1e-4 m; d = 0.9999 (MuJoCo's largest) and tc = 1 ms
+  leave 1e-9 m.
+* MuJoCo's constraint accelerations omit the ``J̇ q̇`` term and rely on the reference
+  acceleration ``−b v − k r`` to pull the drift back. A friction row has no position term, so a
+  wheel rolling on a turning platform creeps sideways at ``J̇q̇ / b ≈ v ω / b``: with b = 2/tc
+  = 1000/s (tc = 2 ms at 1 ms steps) this is 2e-5 m/s and doubles the oracle's tracking error;
+  noslip iterations, friction coefficients and impratio do not change it. The friction rows
+  therefore get a direct damping ``b = friction_damping`` = 4000/s (``solreffriction``), which
+  explicit RK4 integrates stably at 0.5 ms steps (b h = 2 < 2.78).
+
+:data:`ACCURATE`: RK4 at ``max_timestep`` = 0.5 ms (two MuJoCo steps per 1 ms plant step),
+welds and contacts at solref (1 ms, 1) and solimp (0.9999, 0.9999, …), friction damping 4000/s,
+Newton solver to 1e-12, elliptic cones with impratio 10, 20 noslip iterations (they remove the
+longitudinal creep of the wheels, 2e-9 → 3e-11 m/s), μ = 1.
 
 States are immutable values: a :class:`MujocoState` holds copies of ``qpos``, ``qvel`` and the
 solver's warm start, so a step from the same state always gives the same result. A plant owns one
