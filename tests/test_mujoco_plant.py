@@ -21,6 +21,7 @@ from comanip.mujoco_plant import (
 )
 from comanip.mujoco_run import run_on_mujoco
 from comanip.payload import internal_wrenches
+from comanip.results import compute_metrics
 from comanip.rigid_body import RigidBodyInertia
 from comanip.scenario import build, load_scenario
 from comanip.scenario.run import run_scenario
@@ -225,6 +226,10 @@ def test_short_closed_loop_agrees_with_pinocchio():
     assert slip.shape == (len(mj.t), 2, 2, 2)
     assert np.nanmax(np.abs(slip[..., 1])) <= 1e-6
     assert np.nanmax(mj.extras["weld_residual"][..., 0]) <= 1e-7
+    metrics = compute_metrics(mj)
+    assert metrics["wheel_slip"]["lateral_max"] == pytest.approx(np.nanmax(np.abs(slip[..., 1])))
+    assert 0.0 < metrics["weld_residual"]["distance_max"] <= 1e-7
+    assert "wheel_slip" not in compute_metrics(pin)
 
 
 @pytest.mark.slow

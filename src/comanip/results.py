@@ -29,7 +29,9 @@ metrics.json (a contract other tools read; more keys may be added, none removed)
      "theta_hat": {"at_bounds": int,         final θ̂ entries at a projection bound
                    "n_parameters": int, "min": float, "max": float},
      "final_time": float, "n_samples": int, "controller": str, "scenario": str,
-     "events": [EVENT, ...]}                 one entry per applied event (empty without events)
+     "events": [EVENT, ...],                 one entry per applied event (empty without events)
+     "wheel_slip": {"lateral_max", "lateral_rms", "longitudinal_max"},   m/s, MuJoCo plant only
+     "weld_residual": {"distance_max", "angle_max"}}                     m, rad, MuJoCo plant only
 
     EVENT = {"kind": str, "time": float, "robot": int | null,
              "detection_time": float | null,    when the controller was told (release/attach)
@@ -333,7 +335,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         min=min(lo_all) if lo_all else None,
         max=max(lo_all) if lo_all else None,
     )
-    return {
+    metrics: dict[str, Any] = {
         "success": bool(result.success),
         "message": result.message,
         "wall_time_s": float(result.wall_time_s),
@@ -349,6 +351,27 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
         "scenario": result.name,
         "events": event_metrics(result),
     }
+    metrics.update(_plant_metrics(result.extras))
+    return metrics
+
+
+def _plant_metrics(extras: dict[str, FloatArray]) -> dict[str, Any]:
+    """Metrics of the series only some plants record (the MuJoCo plant: wheel slip, welds)."""
+    out: dict[str, Any] = {}
+    slip = extras.get("wheel_slip")
+    if slip is not None and slip.ndim == 4:
+        out["wheel_slip"] = {
+            "lateral_max": _finite_or_none(_max_abs(slip[..., 1])),
+            "lateral_rms": _finite_or_none(_rms(slip[..., 1])),
+            "longitudinal_max": _finite_or_none(_max_abs(slip[..., 0])),
+        }
+    weld = extras.get("weld_residual")
+    if weld is not None and weld.ndim == 3:
+        out["weld_residual"] = {
+            "distance_max": _finite_or_none(_max_abs(weld[..., 0])),
+            "angle_max": _finite_or_none(_max_abs(weld[..., 1])),
+        }
+    return out
 
 
 def _settling_time(t: FloatArray, e: FloatArray, t_e: float, level: float) -> float | None:
