@@ -256,3 +256,29 @@ def test_defaults_are_softer_than_accurate():
     soft = run_on_mujoco(built, progress=False, settings=MUJOCO_DEFAULTS)
     stiff = run_on_mujoco(built, progress=False, settings=dataclasses.replace(ACCURATE))
     assert np.nanmax(np.abs(soft.grasp_residual)) > 100 * np.nanmax(np.abs(stiff.grasp_residual))
+
+
+def test_command_line_runs_on_mujoco(tmp_path):
+    """``comanip run --plant mujoco`` (the scenario key ``plant.engine``): the same outputs, the
+    MuJoCo plant's metrics added."""
+    import io
+    import json
+
+    from comanip.cli import main
+
+    out = io.StringIO()
+    args = ["run", "brahmi2013", "--plant", "mujoco", "--set", "scenario.duration=0.05"]
+    code = main(
+        [*args, "--out", str(tmp_path), "--no-plots"],
+        stdout=out,
+        stderr=io.StringIO(),
+    )
+    assert code == 0, out.getvalue()
+    meta = json.loads((tmp_path / "meta.json").read_text(encoding="utf-8"))
+    metrics = json.loads((tmp_path / "metrics.json").read_text(encoding="utf-8"))
+    assert meta["plant"] == "mujoco"
+    assert metrics["weld_residual"]["distance_max"] <= 1e-7
+    built = build(load_scenario("brahmi2013", ['plant.engine="mujoco"']))
+    assert built.scenario.plant.engine == "mujoco"
+    with pytest.raises(ConfigError, match=r"plant\.engine"):
+        load_scenario("brahmi2013", ['plant.engine="bullet"'])

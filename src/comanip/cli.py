@@ -122,6 +122,11 @@ def _parser() -> _Parser:
     run.add_argument("scenario", metavar="SCENARIO_OR_FILE", help="built-in name or TOML file")
     run.add_argument("--controller", metavar="NAME", help="use this controller instead")
     run.add_argument(
+        "--plant",
+        choices=("pinocchio", "mujoco"),
+        help="physics engine of the plant (default: the scenario's plant.engine, pinocchio)",
+    )
+    run.add_argument(
         "--out", metavar="DIR", help="output directory (default: results/<scenario name>)"
     )
     run.add_argument("--no-plots", action="store_true", help="do not write figures")
@@ -241,7 +246,8 @@ def _cmd_run(ctx: _Context) -> int:
 
     a = ctx.args
     formats = _formats(a.formats)  # refused before the run, not after it
-    sc = load_scenario(a.scenario, a.sets)
+    sets = [*a.sets, f'plant.engine="{a.plant}"'] if a.plant else a.sets
+    sc = load_scenario(a.scenario, sets)
     if a.controller:
         sc, dropped = with_controller(sc, a.controller)
         if dropped:

@@ -55,6 +55,7 @@ __all__ = [
     "INTEGRATORS",
     "MAX_CONTROL_STEPS",
     "MAX_PLANT_STEPS",
+    "PLANT_ENGINES",
     "RESERVED_CONTROLLER_KEYS",
     "AttachEventSpec",
     "ControllerSpec",
@@ -720,9 +721,22 @@ class NoiseSpec(Section):
         return max(self.q, self.zeta, self.X_o, self.V_o) > 0.0
 
 
+PLANT_ENGINES = ("mujoco", "pinocchio")
+"""Physics engines of ``plant.engine``: the Pinocchio truth (``comanip.plant``) or the MuJoCo plant
+(``comanip.mujoco_plant``, extra ``comanip[mujoco]``)."""
+
+
 class PlantSpec(Section):
     """``[plant]``: options of the simulated plant (defaults: the plant's own)."""
 
+    engine: Annotated[
+        str,
+        Choice(PLANT_ENGINES),
+        _doc(
+            "physics engine: pinocchio (the reference: ideal rolling and grasps) or mujoco "
+            "(friction wheels, weld grasps; needs comanip[mujoco])"
+        ),
+    ] = "pinocchio"
     gravity: Annotated[
         float, Real(ge=0.0, le=100.0), _doc("gravity acceleration, m/s² (0 to 100)")
     ] = 9.81

@@ -136,6 +136,13 @@ def run_scenario(
         See :func:`comanip.sim.simulate`.
     """
     sc = built.scenario
+    if sc.plant.engine == "mujoco":
+        # The second engine: the same stages and settings around a MuJoCo plant.
+        from comanip.mujoco_run import run_on_mujoco
+
+        return run_on_mujoco(
+            built, controller, stop=stop, progress=progress, progress_file=progress_file, meta=meta
+        )
     ctrl: Controller = controller if controller is not None else built.make_controller()
     plant: Plant[PlantState] = built.plant  # mypy checks that the Pinocchio plant conforms
     gravity = float(built.controller_options.get("gravity", GRAVITY))
