@@ -282,3 +282,18 @@ def test_command_line_runs_on_mujoco(tmp_path):
     assert built.scenario.plant.engine == "mujoco"
     with pytest.raises(ConfigError, match=r"plant\.engine"):
         load_scenario("brahmi2013", ['plant.engine="bullet"'])
+
+
+def test_grasp_jacobian_and_consistent_velocities_equal_pinocchio():
+    """MuJoCo's own task Jacobian and consistent start velocities: those of the Pinocchio plant
+    (so that a MuJoCo run needs no Pinocchio to start in motion)."""
+    built = built_reference("payload.initial_velocity=[0.1, -0.2, 0.05, 0.3]")
+    plant = MujocoPlant(built.robots, built.payload)
+    s0 = built.initial_state
+    for i in range(2):
+        np.testing.assert_allclose(
+            plant.grasp_jacobian(i, s0.q[i]), built.plant.grasp_jacobian(i, s0.q[i]), atol=1e-12
+        )
+    zetas = plant.consistent_velocities(s0.q, s0.X_o, s0.V_o)
+    for z_mj, z_pin in zip(zetas, s0.zeta, strict=True):
+        np.testing.assert_allclose(z_mj, z_pin, atol=1e-12)

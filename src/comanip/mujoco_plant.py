@@ -718,6 +718,53 @@ class MujocoPlant:
             tolerance=None,
         )
 
+    def grasp_jacobian(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Task Jacobian (4, n_dof) of robot i's tip, rows (ẋ, ẏ, ż, ω_z) world-aligned, columns
+        ζ = (v, ω, q̇_1..n), from MuJoCo's site Jacobian and the map ζ → qvel of a level,
+        rolling platform (what :meth:`initial_state` sets)."""
+        self._check_robot(i)
+        robot, ix = self.robots[int(i)], self._index[int(i)]
+        q = _check_array(q_i, (robot.nq,), "q_i")
+        m, d = self.model, self.data
+        qpos = m.qpos0.copy()
+        th = float(q[2])
+        a = ix.root_qpos
+        qpos[a : a + 3] = (q[0], q[1], 0.0)
+        qpos[a + 3 : a + 7] = (math.cos(0.5 * th), 0.0, 0.0, math.sin(0.5 * th))
+        qpos[list(ix.arm_qpos)] = q[3:]
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        jacp = np.zeros((3, m.nv))
+        jacr = np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, jacr, ix.tip_site)
+        r, b = robot.platform.wheel_radius, robot.platform.half_track
+        S = np.zeros((m.nv, robot.n_dof))
+        v = ix.root_dof
+        S[v : v + 3, 0] = (math.cos(th), math.sin(th), 0.0)
+        S[v + 5, 1] = 1.0  # body-z angular velocity = world z for a level platform
+        S[ix.wheel_dof[0], :2] = (1.0 / r, b / r)
+        S[ix.wheel_dof[1], :2] = (1.0 / r, -b / r)
+        for k, dof in enumerate(ix.arm_dof):
+            S[dof, 2 + k] = 1.0
+        return np.vstack((jacp, jacr[2:3])) @ S
+
+    def consistent_velocities(
+        self, q: Sequence[ArrayLike], X_o: ArrayLike, V_o: ArrayLike
+    ) -> tuple[FloatArray, ...]:
+        """Per robot the ζ_i that moves its tip with the object's grasp,
+        ``J_i ζ_i = W_iᵀ V_o`` (least squares for a redundant robot)."""
+        X = _check_array(X_o, (_K,), "X_o")
+        V = _check_array(V_o, (_K,), "V_o")
+        Rz = rot_z(float(X[3]))
+        out = []
+        for i in range(self.n_robots):
+            r = Rz @ self._p_grasp[i]
+            target = np.array([V[0] - V[3] * r[1], V[1] + V[3] * r[0], V[2], V[3]])
+            J = self.grasp_jacobian(i, q[i])
+            out.append(np.linalg.lstsq(J, target, rcond=None)[0])
+        return tuple(out)
+
     def _align_wrist(self, qpos: FloatArray, qvel: FloatArray, i: int) -> None:
         """Set grasp i's wrist angles and rates (in place) so that its weld holds exactly in
         roll and pitch: the wrist frame takes the tip's orientation up to the yaw."""
