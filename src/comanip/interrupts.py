@@ -16,8 +16,10 @@ import contextlib
 import signal
 from collections.abc import Iterator
 from types import FrameType
+from typing import TYPE_CHECKING
 
-from comanip.sim import StopRequest
+if TYPE_CHECKING:  # the command line imports this module at start-up: keep it light
+    from comanip.sim import StopRequest
 
 __all__ = ["Interrupted", "exit_code_of", "raise_on_sigterm", "stop_on_signals"]
 
