@@ -28,6 +28,7 @@ from comanip.mujoco_plant import ACCURATE, MujocoPlant, MujocoSettings, MujocoSt
 from comanip.results import SimResult
 from comanip.rigid_body import RigidBodyInertia
 from comanip.scenario.build import BuiltScenario
+from comanip.scenario.build import _initial_pose as initial_pose
 from comanip.scenario.model import scenario_to_dict
 from comanip.scenario.run import _estimate_extras, run_events, run_sensors, run_settings
 from comanip.signals import Measurement
@@ -35,7 +36,7 @@ from comanip.sim import StopRequest, simulate
 from comanip.spatial import GRAVITY
 from comanip.stages import Actuators
 
-__all__ = ["MonitoredPlant", "run_on_mujoco"]
+__all__ = ["MonitoredPlant", "mujoco_initial_state", "run_on_mujoco"]
 
 FloatArray = NDArray[np.float64]
 _Record = tuple[float, FloatArray, FloatArray, FloatArray]  # t, lateral, wheel slip, weld
@@ -120,6 +121,18 @@ class MonitoredPlant:
         return out
 
 
+def mujoco_initial_state(built: BuiltScenario, plant: MujocoPlant) -> MujocoState:
+    """The MuJoCo plant's state at the scenario's start: the assembled configurations
+    (``built.start_configurations``), the object's initial pose and velocity, robot velocities
+    consistent with it from MuJoCo's own Jacobians -- no Pinocchio involved."""
+    sc = built.scenario
+    X0 = initial_pose(sc.payload)
+    V0 = np.array(sc.payload.initial_velocity or (0.0,) * sc.payload.task_dim, dtype=float)
+    qs = built.start_configurations
+    zs = plant.consistent_velocities(qs, X0, V0)
+    return plant.initial_state(qs, X0, zs, V0, attached=[r.attached for r in sc.robots])
+
+
 def run_on_mujoco(
     built: BuiltScenario,
     controller: Controller | None = None,
@@ -135,7 +148,8 @@ def run_on_mujoco(
     Parameters
     ----------
     built : BuiltScenario
-        Its robots, payload, initial state, trajectory and stages are used; its plant is not.
+        Its robots, payload, start configurations, trajectory and stages are used; its
+        (Pinocchio) plant and initial state are not (:func:`mujoco_initial_state`).
     controller : Controller, optional
         Default ``built.make_controller()``.
     settings : MujocoSettings
@@ -155,7 +169,7 @@ def run_on_mujoco(
     mj = MujocoPlant(built.robots, built.payload, gravity=sc.plant.gravity, settings=settings)
     monitor = MonitoredPlant(mj)
     plant: Plant[MujocoState] = monitor  # the Protocol, checked by mypy
-    state = mj.from_state(built.initial_state)
+    state = mujoco_initial_state(built, mj)
     fallback = None
     if built.estimates is not None:
         fallback = [np.array([e.theta0 for e in robot]) for robot in built.estimates[1]]

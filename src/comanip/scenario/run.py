@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
 
 from comanip.control.supervisor import SafeStopSupervisor
 from comanip.interfaces import Controller, Plant
-from comanip.plant import PlantState
 from comanip.results import SimResult
 from comanip.scenario.build import BuiltScenario
 from comanip.scenario.model import (
@@ -36,6 +35,11 @@ from comanip.scenario.model import (
 from comanip.sim import Attach, Event, PayloadChange, Release, RunSettings, StopRequest, simulate
 from comanip.spatial import GRAVITY
 from comanip.stages import Actuators, MeasurementNoise, Sensors
+
+if (
+    TYPE_CHECKING
+):  # the Pinocchio plant is loaded only for a run on it (not for plant.engine = mujoco)
+    from comanip.plant import PlantState
 
 __all__ = ["run_events", "run_scenario", "run_sensors", "run_settings"]
 
