@@ -297,3 +297,23 @@ def test_grasp_jacobian_and_consistent_velocities_equal_pinocchio():
     zetas = plant.consistent_velocities(s0.q, s0.X_o, s0.V_o)
     for z_mj, z_pin in zip(zetas, s0.zeta, strict=True):
         np.testing.assert_allclose(z_mj, z_pin, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "robot", "attached_after"),
+    [("three_robots_one_fails", 1, False), ("join_midway", 2, True)],
+)
+def test_release_and_attach_events_run_on_mujoco(scenario, robot, attached_after):
+    """A release (the weld switched off, the robot's safe stop) and an attach (the weld on again
+    within its tolerance) in the pipe, 0.1 s into a 0.3 s run: the run completes and the grasp
+    carries load exactly when it is welded."""
+    built = build(load_scenario(scenario, ["scenario.duration=0.3", "events[0].time=0.1"]))
+    result = run_on_mujoco(built, progress=False)
+    assert result.success, result.message
+    after = result.t > 0.15
+    assert np.all(result.extras["attached"][after, robot] == attached_after)
+    f_z = result.grasp_wrenches[after, robot, 2]
+    if attached_after:
+        assert np.all(f_z > 0.5)  # takes a share of the 1 kg object's weight
+    else:
+        assert np.all(f_z == 0.0)
