@@ -96,6 +96,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comanip.errors import ConfigError, DimensionError, ModelError
+from comanip.interfaces import PlantStateLike
 from comanip.payload import Payload
 from comanip.rigid_body import RigidBodyInertia
 from comanip.robots.description import MobileManipulator, Transform
@@ -705,16 +706,16 @@ class MujocoPlant:
                     )
         return state
 
-    def from_state(self, state: object) -> MujocoState:
-        """The MuJoCo state at another plant's state (anything with t, q, zeta, X_o, V_o,
-        attached, e.g. a :class:`comanip.plant.PlantState`)."""
+    def from_state(self, state: PlantStateLike) -> MujocoState:
+        """The MuJoCo state at another plant's state (t, q, zeta, X_o, V_o, attached, e.g. a
+        :class:`comanip.plant.PlantState`)."""
         return self.initial_state(
-            state.q,  # type: ignore[attr-defined]
-            state.X_o,  # type: ignore[attr-defined]
-            state.zeta,  # type: ignore[attr-defined]
-            state.V_o,  # type: ignore[attr-defined]
-            float(state.t),  # type: ignore[attr-defined]
-            state.attached,  # type: ignore[attr-defined]
+            state.q,
+            state.X_o,
+            state.zeta,
+            state.V_o,
+            float(state.t),
+            state.attached,
             tolerance=None,
         )
 
