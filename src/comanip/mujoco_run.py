@@ -22,19 +22,15 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from comanip.control.supervisor import SafeStopSupervisor
 from comanip.interfaces import Controller, Plant
 from comanip.mujoco_plant import ACCURATE, MujocoPlant, MujocoSettings, MujocoState
 from comanip.results import SimResult
 from comanip.rigid_body import RigidBodyInertia
 from comanip.scenario.build import BuiltScenario
 from comanip.scenario.build import _initial_pose as initial_pose
-from comanip.scenario.model import scenario_to_dict
-from comanip.scenario.run import _estimate_extras, run_events, run_sensors, run_settings
+from comanip.scenario.run import run_on_plant
 from comanip.signals import Measurement
-from comanip.sim import StopRequest, simulate
-from comanip.spatial import GRAVITY
-from comanip.stages import Actuators
+from comanip.sim import StopRequest
 
 __all__ = ["MonitoredPlant", "mujoco_initial_state", "run_on_mujoco"]
 
@@ -164,40 +160,22 @@ def run_on_mujoco(
         slip and weld series in ``extras``.
     """
     sc = built.scenario
-    ctrl = controller if controller is not None else built.make_controller()
-    gravity = float(built.controller_options.get("gravity", GRAVITY))
     mj = MujocoPlant(built.robots, built.payload, gravity=sc.plant.gravity, settings=settings)
     monitor = MonitoredPlant(mj)
     plant: Plant[MujocoState] = monitor  # the Protocol, checked by mypy
-    state = mujoco_initial_state(built, mj)
-    fallback = None
-    if built.estimates is not None:
-        fallback = [np.array([e.theta0 for e in robot]) for robot in built.estimates[1]]
     info: dict[str, Any] = {
-        "seed": sc.scenario.seed,
-        "noise_seed": sc.noise.seed,
         "plant": "mujoco",
         "mujoco_settings": dataclasses.asdict(settings),
         **(dict(meta) if meta else {}),
     }
-    result = simulate(
+    result = run_on_plant(
+        built,
         plant,
-        ctrl,
-        built.trajectory,
-        run_settings(sc),
-        state,
-        sensors=run_sensors(sc),
-        supervisor=SafeStopSupervisor(built.robots, fallback, gravity=gravity),
-        actuators=Actuators([r.torque_limits() for r in built.robots]),
-        events=run_events(sc),
-        payload=built.payload,
+        mujoco_initial_state(built, mj),
+        controller,
         stop=stop,
         progress=progress,
         progress_file=progress_file,
-        controller_name=sc.controller.name,
-        robot_names=tuple(r.name for r in built.robots),
         meta=info,
-        extras=_estimate_extras(built),
     )
-    extras = {**result.extras, **monitor.series(result.t)}
-    return dataclasses.replace(result, scenario=scenario_to_dict(sc), extras=extras)
+    return dataclasses.replace(result, extras={**result.extras, **monitor.series(result.t)})

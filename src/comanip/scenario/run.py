@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comanip.control.supervisor import SafeStopSupervisor
-from comanip.interfaces import Controller, Plant
+from comanip.interfaces import Controller, Plant, PlantStateLike
 from comanip.results import SimResult
 from comanip.scenario.build import BuiltScenario
 from comanip.scenario.model import (
@@ -41,7 +41,7 @@ if (
 ):  # the Pinocchio plant is loaded only for a run on it (not for plant.engine = mujoco)
     from comanip.plant import PlantState
 
-__all__ = ["run_events", "run_scenario", "run_sensors", "run_settings"]
+__all__ = ["run_events", "run_on_plant", "run_scenario", "run_sensors", "run_settings"]
 
 FloatArray = NDArray[np.float64]
 
@@ -147,14 +147,39 @@ def run_scenario(
         return run_on_mujoco(
             built, controller, stop=stop, progress=progress, progress_file=progress_file, meta=meta
         )
-    ctrl: Controller = controller if controller is not None else built.make_controller()
     plant: Plant[PlantState] = built.plant  # mypy checks that the Pinocchio plant conforms
+    return run_on_plant(
+        built,
+        plant,
+        built.initial_state,
+        controller,
+        stop=stop,
+        progress=progress,
+        progress_file=progress_file,
+        meta=meta,
+    )
+
+
+def run_on_plant(
+    built: BuiltScenario,
+    plant: Plant[Any],
+    initial_state: PlantStateLike,
+    controller: Controller | None = None,
+    *,
+    stop: StopRequest | None = None,
+    progress: bool | None = None,
+    progress_file: TextIO | None = None,
+    meta: Mapping[str, Any] | None = None,
+) -> SimResult:
+    """Run a built scenario's stages (module docstring) around any ``plant`` from
+    ``initial_state``: what :func:`run_scenario` does with the scenario's own plant, and
+    :func:`comanip.mujoco_run.run_on_mujoco` with the MuJoCo plant."""
+    sc = built.scenario
+    ctrl: Controller = controller if controller is not None else built.make_controller()
     gravity = float(built.controller_options.get("gravity", GRAVITY))
     fallback = None
     if built.estimates is not None:
         fallback = [np.array([e.theta0 for e in robot]) for robot in built.estimates[1]]
-    supervisor = SafeStopSupervisor(built.robots, fallback, gravity=gravity)
-    sensors = run_sensors(sc)
     info: dict[str, Any] = {
         "seed": sc.scenario.seed,
         "noise_seed": sc.noise.seed,
@@ -165,9 +190,9 @@ def run_scenario(
         ctrl,
         built.trajectory,
         run_settings(sc),
-        built.initial_state,
-        sensors=sensors,
-        supervisor=supervisor,
+        initial_state,
+        sensors=run_sensors(sc),
+        supervisor=SafeStopSupervisor(built.robots, fallback, gravity=gravity),
         actuators=Actuators([r.torque_limits() for r in built.robots]),
         events=run_events(sc),
         payload=built.payload,
