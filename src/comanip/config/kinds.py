@@ -22,6 +22,7 @@ relative to the model (``refuse("plant_step", "must divide ...")``).
 
 from __future__ import annotations
 
+import abc
 import json
 import math
 import types
@@ -103,23 +104,23 @@ def _g(x: float) -> str:
 
 
 # --------------------------------------------------------------------------- kinds
-class Kind:
+class Kind(abc.ABC):
     """What values a field accepts. Subclasses implement :meth:`check` (raw TOML value → stored
     form, or :func:`refuse`), :meth:`describe` (what is allowed) and :meth:`json_schema`; a kind
     is used as ``Annotated`` metadata of a pydantic field, and :meth:`dump` gives the stored
     form back as plain TOML-able values."""
 
+    @abc.abstractmethod
     def check(self, value: object) -> Any:
         """Check ``value`` and return its stored form; raise :func:`refuse` if not allowed."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def describe(self) -> str:
         """What is allowed, for messages and the format reference."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def json_schema(self) -> dict[str, Any]:
         """The JSON Schema of the allowed values."""
-        raise NotImplementedError
 
     def dump(self, value: Any) -> Any:
         """The stored form back to plain TOML-able values."""
