@@ -189,7 +189,8 @@ def test_compare_prints_one_table_and_writes_each_result(tmp_path: Path) -> None
     for name in ("paper", "oracle"):
         assert (out_dir / name / "metrics.json").is_file()
         assert load_result(out_dir / name).controller == name
-    assert (out_dir / "compare_errors.png").is_file() and (out_dir / "compare_errors.pdf").is_file()
+    assert (out_dir / "compare_errors.png").is_file()
+    assert not (out_dir / "compare_errors.pdf").exists()  # PDF only on request (--formats)
     both = json.loads((out_dir / "compare.json").read_text())
     assert set(both) == {"paper", "oracle"}
     code, _, err = _run("compare", str(GOOD), "--controllers", "paper,lqr")

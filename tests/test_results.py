@@ -280,6 +280,23 @@ def test_plot_result_writes_every_figure(tmp_path: Path) -> None:
     assert pdf.name == "fig3_path.pdf" and pdf.read_bytes().startswith(b"%PDF")
 
 
+def test_plot_result_in_worker_processes_writes_the_same_files(tmp_path: Path) -> None:
+    """Drawing in 2 worker processes (which read the saved result) gives byte-identical files to
+    drawing here, in figure order; PNG is the default format; a bad ``jobs`` or name is refused."""
+    r = _synthetic()
+    save_result(r, tmp_path / "r")
+    here = plot_result(r, tmp_path / "here", names=["fig4_tracking", "errors_log", "torques"])
+    there = plot_result(r, tmp_path / "r", names=["fig4_tracking", "errors_log", "torques"], jobs=2)
+    assert [p.name for p in there] == [p.name for p in here]
+    assert [p.name for p in here] == ["fig4_tracking.png", "errors_log.png", "torques.png"]
+    for a, b in zip(here, there, strict=True):
+        assert a.read_bytes() == b.read_bytes()
+    with pytest.raises(ValueError, match="jobs"):
+        plot_result(r, tmp_path / "r", jobs=0)
+    with pytest.raises(ValueError, match="unknown figure 'nope'"):
+        plot_result(r, tmp_path / "r", names=["nope"])
+
+
 def test_plot_comparison_and_empty_result(tmp_path: Path) -> None:
     runs = {"paper": _synthetic(seed=1), "fixed": _synthetic(seed=2, success=False)}
     paths = plot_comparison(runs, tmp_path, formats=("png",))

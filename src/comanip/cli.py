@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -89,10 +90,25 @@ def _common() -> _Parser:
 
 
 _FORMATS: dict[str, Any] = {
-    "default": "png,pdf",
+    "default": "png",
     "metavar": "F,...",
-    "help": "figure formats, comma-separated (default: png,pdf)",
+    "help": "figure formats, comma-separated, of png, pdf, svg (default: png)",
 }
+_JOBS: dict[str, Any] = {
+    "type": int,
+    "default": None,
+    "metavar": "N",
+    "help": "processes drawing the figures (default: one per core, at most one per figure)",
+}
+
+
+def _jobs(value: int | None) -> int:
+    """The number of figure-drawing processes: ``--jobs`` or one per core."""
+    if value is None:
+        return max(1, os.cpu_count() or 1)
+    if value < 1:
+        raise ConfigError(f"--jobs: expected an integer >= 1, got {value}")
+    return value
 
 
 def _formats(text: str) -> tuple[str, ...]:
@@ -142,6 +158,7 @@ def _parser() -> _Parser:
     )
     run.add_argument("--no-plots", action="store_true", help="do not write figures")
     run.add_argument("--formats", **_FORMATS)
+    run.add_argument("--jobs", **_JOBS)
 
     sub.add_parser("list", parents=[common], help="list built-in scenarios and controllers")
 
@@ -153,6 +170,7 @@ def _parser() -> _Parser:
     plot = sub.add_parser("plot", parents=[common], help="(re)draw the figures of a result")
     plot.add_argument("result", metavar="RESULT_DIR")
     plot.add_argument("--formats", **_FORMATS)
+    plot.add_argument("--jobs", **_JOBS)
 
     cmp_ = sub.add_parser(
         "compare", parents=[common, sets], help="run several controllers on one scenario"
@@ -175,6 +193,7 @@ def _parser() -> _Parser:
     )
     cmp_.add_argument("--no-plots", action="store_true", help="no overlay figure")
     cmp_.add_argument("--formats", **_FORMATS)
+    cmp_.add_argument("--jobs", **_JOBS)
 
     schema = sub.add_parser(
         "schema", parents=[common], help="print the JSON Schema of scenario files (for editors)"
@@ -336,6 +355,7 @@ def _cmd_run(ctx: _Context) -> int:
 
     a = ctx.args
     formats = _formats(a.formats)  # refused before the run, not after it
+    jobs = _jobs(a.jobs)
     sets = [*a.sets, f'plant.engine="{a.plant}"'] if a.plant else a.sets
     sc = load_scenario(a.scenario, sets)
     if a.controller:
@@ -358,7 +378,7 @@ def _cmd_run(ctx: _Context) -> int:
         from comanip.plots import plot_result
 
         try:
-            n_fig = len(plot_result(result, saved, formats))
+            n_fig = len(plot_result(result, saved, formats, jobs=jobs))
         except OSError as exc:
             print(
                 f"comanip: error: could not write the figures in {saved / 'figures'}: "
@@ -430,11 +450,12 @@ def _cmd_plot(ctx: _Context) -> int:
     from comanip.results import load_result
 
     formats = _formats(ctx.args.formats)
+    jobs = _jobs(ctx.args.jobs)
     result = load_result(ctx.args.result)
     from comanip.plots import plot_result
 
     try:
-        paths = plot_result(result, ctx.args.result, formats)
+        paths = plot_result(result, ctx.args.result, formats, jobs=jobs)
     except OSError as exc:
         raise ConfigError(
             f"{Path(ctx.args.result) / 'figures'}: cannot write the figures: {exc.strerror or exc}"
@@ -449,6 +470,7 @@ def _cmd_compare(ctx: _Context) -> int:
 
     a = ctx.args
     formats = _formats(a.formats)
+    jobs = _jobs(a.jobs)
     names = [n.strip() for n in a.controllers.split(",") if n.strip()]
     if not names:
         raise ConfigError("--controllers: expected a comma-separated list of controller names")
@@ -487,7 +509,7 @@ def _cmd_compare(ctx: _Context) -> int:
             if a.plots and where is not None:
                 from comanip.plots import plot_result
 
-                plot_result(result, where, formats)
+                plot_result(result, where, formats, jobs=jobs)
         if not result.success:
             _report_failure(ctx, result, where)
         if _interrupt_signal(result) is not None:

@@ -16,17 +16,23 @@
 Every time axis marks the applied events (solid vertical lines: red a release, green an attach,
 purple a payload change) and when the controller was told of them (dotted, same colour).
 
-Each is written as PNG and PDF into ``DIR/figures/``. Figures are made with matplotlib's
-object-oriented API (``matplotlib.figure.Figure``, no pyplot), so nothing needs a display and no
-global backend is changed.
+Each is written as PNG (and PDF or SVG on request) into ``DIR/figures/``. Figures are made with
+matplotlib's object-oriented API (``matplotlib.figure.Figure``, no pyplot), so nothing needs a
+display and no global backend is changed. Drawing is most of what ``comanip run`` costs once the
+simulation is compiled (about 0.7 s a figure, almost all of it matplotlib's text layout), so
+:func:`plot_result` can draw the figures in ``jobs`` worker processes, each of which reads the
+saved result once.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
+import multiprocessing
 import os
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -34,9 +40,10 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from comanip.results import AXES, SimResult, default_file_mode
+from comanip.results import AXES, SimResult, default_file_mode, load_result
 
 __all__ = [
+    "DEFAULT_FORMATS",
     "EVENT_FIGURES",
     "FIGURES",
     "plot_comparison",
@@ -517,7 +524,11 @@ EVENT_FIGURES: dict[str, Callable[[SimResult], Figure]] = {
 """Figures ``plot_result`` adds for a run with events."""
 
 
-def save_figure(fig: Figure, base: Path, formats: Iterable[str] = ("png", "pdf")) -> list[Path]:
+DEFAULT_FORMATS = ("png",)
+"""Figure formats written unless others are asked for (PDF doubles the drawing time)."""
+
+
+def save_figure(fig: Figure, base: Path, formats: Iterable[str] = DEFAULT_FORMATS) -> list[Path]:
     """Write ``fig`` as ``base.FORMAT`` for every format, each atomically."""
     out = []
     base.parent.mkdir(parents=True, exist_ok=True)
@@ -543,24 +554,70 @@ def save_figure(fig: Figure, base: Path, formats: Iterable[str] = ("png", "pdf")
 def plot_result(
     result: SimResult,
     directory: str | os.PathLike[str],
-    formats: Sequence[str] = ("png", "pdf"),
+    formats: Sequence[str] = DEFAULT_FORMATS,
     names: Iterable[str] | None = None,
+    jobs: int = 1,
 ) -> list[Path]:
     """Write the figures of :data:`FIGURES` -- and of :data:`EVENT_FIGURES` for a run with
     events -- (or only ``names``) into ``directory/figures``.
 
-    A run with no samples gets no figures. Returns the paths written.
+    Parameters
+    ----------
+    result : SimResult
+    directory : path
+        The result's folder. With ``jobs > 1`` it must hold the saved result
+        (:func:`comanip.results.save_result`): the workers read it from there rather than
+        receiving a pickled copy.
+    formats : sequence of str
+        File formats (``png``, ``pdf``, ``svg``).
+    names : iterable of str, optional
+        Only these figures.
+    jobs : int
+        Worker processes drawing the figures (1: in this process). Each figure is drawn by one
+        worker, so the files are the same whatever ``jobs``.
+
+    A run with no samples gets no figures. Returns the paths written, in figure order.
     """
+    if jobs < 1:
+        raise ValueError(f"jobs: expected an integer >= 1, got {jobs}")
     if result.n_samples == 0:
         return []
     out_dir = Path(directory) / "figures"
     makers = {**FIGURES, **EVENT_FIGURES}
     default = list(FIGURES) + (list(EVENT_FIGURES) if _events(result) else [])
-    written: list[Path] = []
-    for name in names if names is not None else default:
-        fig = makers[name](result)
-        written += save_figure(fig, out_dir / name, formats)
-    return written
+    chosen = list(names if names is not None else default)
+    for name in chosen:
+        if name not in makers:
+            raise ValueError(f"names: unknown figure {name!r} (allowed: {', '.join(makers)})")
+    workers = min(jobs, len(chosen))
+    if workers <= 1:
+        written: list[Path] = []
+        for name in chosen:
+            written += save_figure(makers[name](result), out_dir / name, formats)
+        return written
+    out_dir.mkdir(parents=True, exist_ok=True)
+    # "spawn": a fresh interpreter per worker, so no lock or thread of this process (a progress
+    # bar's monitor, a compiled kernel's pool) is inherited half-held as a fork would.
+    context = multiprocessing.get_context("spawn")
+    source = str(Path(directory))
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [
+            pool.submit(_draw_saved, source, name, str(out_dir), tuple(formats)) for name in chosen
+        ]
+        return [Path(p) for f in futures for p in f.result()]
+
+
+@functools.lru_cache(maxsize=1)
+def _saved_result(directory: str) -> SimResult:
+    """The result saved in ``directory``, read once per worker process."""
+    return load_result(directory)
+
+
+def _draw_saved(directory: str, name: str, out_dir: str, formats: tuple[str, ...]) -> list[str]:
+    """Worker of :func:`plot_result`: draw figure ``name`` of the result saved in ``directory``."""
+    result = _saved_result(directory)
+    fig = {**FIGURES, **EVENT_FIGURES}[name](result)
+    return [str(p) for p in save_figure(fig, Path(out_dir) / name, formats)]
 
 
 def fig_comparison(results: Mapping[str, SimResult]) -> Figure:
@@ -602,7 +659,7 @@ def fig_comparison(results: Mapping[str, SimResult]) -> Figure:
 def plot_comparison(
     results: Mapping[str, SimResult],
     directory: str | os.PathLike[str],
-    formats: Sequence[str] = ("png", "pdf"),
+    formats: Sequence[str] = DEFAULT_FORMATS,
 ) -> list[Path]:
     """Write the overlay error figure ``compare_errors`` of several runs into ``directory``."""
     return save_figure(fig_comparison(results), Path(directory) / "compare_errors", formats)
