@@ -9,11 +9,11 @@ plant that satisfies :class:`~comanip.interfaces.Plant` and any controller that 
     events due at t_k                  release / attach / payload_change (plant side)
     notifications due at t_k           the controller (and the supervisor) told of a release or
                                        attach detection_delay after it
-    y_k = sensors(plant.measure(x))    one-step-late grasp wrenches, noise
+    y_k = sensors(plant.measure(x))    delay, bias, one-step-late grasp wrenches, noise
     c_k = controller.step(t_k, y_k)
     c_k = supervisor(c_k)              safe stop of released robots (controller side)
     guard(c_k)                         finite, |τ| <= max_abs
-    τ_k = actuators(c_k)               saturation, the only place
+    τ_k = actuators(c_k, x(t_k))       saturation (the only place), torque delay, friction
     record sample k                    state, desired motion, τ_k, c_k, diagnostics, wrenches
     x(t_{k+1}) = n_sub plant steps of T / n_sub with τ_k held (zero-order hold)
 
@@ -461,6 +461,8 @@ def simulate(
     rec = Recorder()
     sensors = sensors if sensors is not None else Sensors()
     sensors.reset()
+    if actuators is not None:
+        actuators.reset()
     if supervisor is not None:
         supervisor.reset()
     pending = sorted(events, key=lambda e: e.time)
@@ -591,7 +593,8 @@ def simulate(
                 for i in range(N):
                     rec.put(row, f"tau_command_{i}", command.tau[i])
                 raise
-            tau = actuators.apply(command) if actuators is not None else command.tau
+            # The true state goes along: actuator friction acts on the true rates.
+            tau = actuators.apply(command, state) if actuators is not None else command.tau
             rec_row = row_of.get(k)
             if rec_row is not None:
                 row = rec_row

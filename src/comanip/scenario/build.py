@@ -7,6 +7,13 @@ there too, with its grasp open) and the controller's options, including the
 initial estimates and bounds of DESIGN §5 computed from the TRUE inertias -- the scenario builder
 reads the truth, the controller never does.
 
+Model mismatch (``[mismatch]``, ``docs/faults.md``) is made here too: the plant gets the true
+robots and the true payload (its mass scaled by ``payload_mass_factor``); the controller gets
+its own copies (:attr:`BuiltScenario.controller_robots`, :attr:`BuiltScenario.controller_payload`)
+with the grasp points, link offsets and wheel radius off by the given amounts, and estimates and
+bounds built on the nominal payload (``[estimates]``, each body's factor drawn from
+``initial_factor_range`` when given).
+
 Every failure is a :class:`~comanip.errors.ConfigError` whose message starts with the dotted key
 path of the scenario value that caused it.
 """
@@ -24,6 +31,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comanip.errors import ComanipError, ConfigError, ModelError
+from comanip.faults import (
+    controller_payload,
+    controller_robot,
+    estimate_factors,
+    scaled_payload,
+    with_initial_factors,
+)
 from comanip.payload import Grasp, Payload, circular_grasps, grasp_poses, grasp_velocities
 from comanip.rigid_body import RigidBodyInertia
 from comanip.robots.assembly import assemble_robot
@@ -36,6 +50,7 @@ from comanip.robots.description import (
     MobileManipulator,
     Transform,
 )
+from comanip.robots.kinematics import grasp_pose
 from comanip.robots.presets import PRESETS
 from comanip.scenario.model import (
     DescriptionSpec,
@@ -201,7 +216,9 @@ class BuiltScenario:
     scenario : Scenario
         The resolved scenario it was built from.
     robots : tuple of MobileManipulator
+        The true robots (the plant's).
     payload : Payload
+        The true payload (the plant's: the nominal one with ``mismatch.payload_mass_factor``).
     trajectory : Trajectory
     start_configurations : tuple of ndarray
         Per robot ``(x, y, heading, q_1..n)`` assembled on the object's initial pose.
@@ -213,6 +230,10 @@ class BuiltScenario:
         The true parameter vectors (for the controller's initial estimates and the oracle).
     estimates : (BodyEstimate, tuple of tuple of BodyEstimate)
         DESIGN §5's estimates and bounds from ``[estimates]`` (recorded with the result).
+    controller_robots, controller_payload : tuple of MobileManipulator, Payload or None
+        The controller's model of the robots and the payload (``[mismatch]``: nominal payload
+        mass, grasp points, link offsets and wheel radius as the controller believes them);
+        None: the true ones.
     plant : Plant
         The simulated plant (built on first access).
     initial_state : PlantState
@@ -228,6 +249,18 @@ class BuiltScenario:
     controller_options: dict[str, Any]
     truth: Any
     estimates: Any
+    controller_robots: tuple[MobileManipulator, ...] | None = None
+    controller_payload: Payload | None = None
+
+    @property
+    def model_robots(self) -> tuple[MobileManipulator, ...]:
+        """The robots as the controller knows them (:attr:`controller_robots` or the truth)."""
+        return self.controller_robots if self.controller_robots is not None else self.robots
+
+    @property
+    def model_payload(self) -> Payload:
+        """The payload as the controller knows it (:attr:`controller_payload` or the truth)."""
+        return self.controller_payload if self.controller_payload is not None else self.payload
 
     @functools.cached_property
     def plant(self) -> Plant:
@@ -259,7 +292,9 @@ class BuiltScenario:
 
     def make_controller(self) -> Any:
         """A fresh controller: ``comanip.control.CONTROLLERS[name](robots, payload, trajectory,
-        options, truth)``.
+        options, truth)`` on the controller's model (:attr:`model_robots`,
+        :attr:`model_payload`). With kinematic mismatch its start check tolerates the
+        mismatch's own grasp gap at the start (:func:`_start_gap`) on top of its default.
 
         Raises
         ------
@@ -271,8 +306,12 @@ class BuiltScenario:
 
         factory: Callable[..., Any] = control.CONTROLLERS[self.controller_name]
         try:
-            return factory(
-                self.robots, self.payload, self.trajectory, self.controller_options, self.truth
+            ctrl = factory(
+                self.model_robots,
+                self.model_payload,
+                self.trajectory,
+                self.controller_options,
+                self.truth,
             )
         except ConfigError as exc:
             # The registry's refusals of an option already start with controller.<key>.
@@ -280,6 +319,31 @@ class BuiltScenario:
             if message.startswith("controller"):
                 raise
             raise ConfigError(f"controller: {message}") from exc
+        gap = self._start_gap()
+        if gap > 0.0 and hasattr(ctrl, "start_tolerance"):
+            ctrl.start_tolerance = float(ctrl.start_tolerance) + gap
+        return ctrl
+
+    def _start_gap(self) -> float:
+        """Largest distance (m, or rad of yaw) at the start between a robot's grasp frame and
+        its grasp on the object, both as the CONTROLLER computes them from the true start
+        configurations: 0 without kinematic mismatch."""
+        if self.controller_robots is None and self.controller_payload is None:
+            return 0.0
+        X0 = _initial_pose(self.scenario.payload)
+        payload = self.model_payload
+        targets = grasp_poses(payload, X0)
+        k = payload.task_dim
+        gap = 0.0
+        for i, (robot, q) in enumerate(
+            zip(self.model_robots, self.start_configurations, strict=True)
+        ):
+            pose = grasp_pose(robot, q, k)
+            gap = max(gap, float(np.linalg.norm(pose[:3] - targets[i, :3])))
+            if k == 4:
+                yaw = float(np.angle(np.exp(1j * (pose[3] - targets[i, 3]))))
+                gap = max(gap, abs(yaw))
+        return gap
 
 
 def _controller_options(sc: Scenario, estimates: Any) -> dict[str, Any]:
@@ -459,6 +523,11 @@ def build(sc: Scenario) -> BuiltScenario:
             robots.append(build_robot(r, i))
     with _absurd("payload"):
         payload = build_payload(sc.payload)
+    mm = sc.mismatch
+    mismatch_seed = mm.seed if mm.seed is not None else sc.scenario.seed
+    with _absurd("mismatch"):
+        true_payload = scaled_payload(payload, mm.payload_mass_factor)
+        model_payload = controller_payload(payload, mm.grasp_offset, mismatch_seed)
     with _absurd("trajectory"):
         trajectory = build_trajectory(sc.trajectory)
         # Evaluated once at the start, the middle and the end of the run: an overflow there
@@ -490,25 +559,42 @@ def build(sc: Scenario) -> BuiltScenario:
 
     est = sc.estimates
     with _absurd("estimates"):
+        # The estimates and bounds are built on the NOMINAL payload (what the controller's
+        # designer knows), whatever mismatch.payload_mass_factor makes the truth.
         truth = control.TruthEstimates.from_models(tuple(robots), payload)
     try:
         with _absurd("estimates"):
             estimates = control.estimates_from_truth(
                 truth, est.initial_factor, est.rho, est.low, est.high, est.margin
             )
+            if est.initial_factor_range is not None:
+                lo, hi = est.initial_factor_range
+                factors = estimate_factors(sc.scenario.seed, lo, hi, [r.n_bodies for r in robots])
+                estimates = with_initial_factors(
+                    estimates, truth.theta_object, truth.theta_bodies, factors
+                )
     except ConfigError as exc:
         if str(exc).startswith("estimates"):
             raise
         raise ConfigError(f"estimates: {exc}") from exc
+    with _absurd("mismatch"):
+        model_robots = tuple(
+            controller_robot(r, mm.link_length_factor, mm.wheel_radius_factor) for r in robots
+        )
+    mismatched = model_payload is not payload or any(
+        m is not r for m, r in zip(model_robots, robots, strict=True)
+    )
     built = BuiltScenario(
         sc,
         tuple(robots),
-        payload,
+        true_payload,
         trajectory,
         tuple(q0),
         _controller_options(sc, estimates),
         truth,
         estimates,
+        model_robots if mismatched else None,
+        model_payload if model_payload is not true_payload else None,
     )
     # Build one controller now so that an option it refuses is a configuration error before
     # any run (and `comanip validate` reports it).

@@ -52,11 +52,13 @@ from comanip.robots.presets import PRESETS
 
 __all__ = [
     "EVENT_SPECS",
+    "FAULT_SECTIONS",
     "INTEGRATORS",
     "MAX_CONTROL_STEPS",
     "MAX_PLANT_STEPS",
     "PLANT_ENGINES",
     "RESERVED_CONTROLLER_KEYS",
+    "ActuatorsSpec",
     "AttachEventSpec",
     "ControllerSpec",
     "DescriptionSpec",
@@ -68,6 +70,7 @@ __all__ = [
     "HoldSpec",
     "JointSpec",
     "LinkSpec",
+    "MismatchSpec",
     "NoiseSpec",
     "PayloadChangeEventSpec",
     "PayloadSpec",
@@ -79,6 +82,7 @@ __all__ = [
     "RobotSpec",
     "RunSpec",
     "Scenario",
+    "SensorsSpec",
     "TrajectorySpec",
     "TransformSpec",
     "controller_names",
@@ -683,6 +687,24 @@ class EstimatesSpec(Section):
         float, Real(ge=0.0, le=INERTIA_MAX), _doc("absolute bound margin (<= 1e5)")
     ] = 0.05
 
+    initial_factor_range: Annotated[
+        tuple[float, ...] | None,
+        Vector(Real(gt=0.0, le=1e3), max_length=2),
+        _doc(
+            "[lo, hi]: each body's θ̂(0) = factor · θ_true with its factor drawn uniformly in "
+            "[lo, hi] (seeded from scenario.seed) instead of initial_factor; within [low, high] "
+            "(default, or []: none)"
+        ),
+    ] = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _empty_range_is_none(cls, data: Any) -> Any:
+        # TOML has no null: an empty initial_factor_range means none.
+        if isinstance(data, Mapping) and data.get("initial_factor_range") in ([], ()):
+            data = {k: v for k, v in data.items() if k != "initial_factor_range"}
+        return data
+
     @model_validator(mode="after")
     def _initial_within_bounds(self) -> EstimatesSpec:
         if not self.low <= self.initial_factor <= self.high:
@@ -691,6 +713,19 @@ class EstimatesSpec(Section):
                 f"expected a value within [low, high] = [{self.low:g}, {self.high:g}] so that "
                 f"θ̂(0) lies inside the bounds, got {self.initial_factor:g}",
             )
+        rng = self.initial_factor_range
+        if rng is not None:
+            if len(rng) != 2 or not rng[0] <= rng[1]:
+                raise refuse(
+                    "initial_factor_range",
+                    f"expected [lo, hi] with lo <= hi (or []), got {show(list(rng))}",
+                )
+            if not (self.low <= rng[0] and rng[1] <= self.high):
+                raise refuse(
+                    "initial_factor_range",
+                    f"expected [lo, hi] within [low, high] = [{self.low:g}, {self.high:g}] so "
+                    f"that θ̂(0) lies inside the bounds, got {show(list(rng))}",
+                )
         return self
 
 
@@ -721,6 +756,125 @@ class NoiseSpec(Section):
     def enabled(self) -> bool:
         """True when any standard deviation is positive."""
         return max(self.q, self.zeta, self.X_o, self.V_o) > 0.0
+
+
+_DELAY_PERIODS = Integer(ge=0, le=10_000)
+_BIAS_POSITION = Real(ge=-10.0, le=10.0)
+_BIAS_VELOCITY = Real(ge=-100.0, le=100.0)
+_FRICTION = Real(ge=0.0, le=1e6)
+
+
+class SensorsSpec(Section):
+    """``[sensors]``: measurement faults (``docs/faults.md``); noise is ``[noise]``."""
+
+    delay: Annotated[
+        int,
+        _DELAY_PERIODS,
+        _doc(
+            "measurement delay, whole control periods (<= 10000): each robot's q, ζ and the "
+            "object's X_o, V_o are the plant's values that many periods ago (the first sample "
+            "before)"
+        ),
+    ] = 0
+    bias_q: Annotated[
+        float, _BIAS_POSITION, _doc("constant bias on every entry of each robot's q (m, rad)")
+    ] = 0.0
+    bias_zeta: Annotated[
+        float, _BIAS_VELOCITY, _doc("constant bias on every entry of each robot's ζ (m/s, rad/s)")
+    ] = 0.0
+    bias_X_o: Annotated[
+        float, _BIAS_POSITION, _doc("constant bias on every entry of the object pose (m, rad)")
+    ] = 0.0
+    bias_V_o: Annotated[
+        float,
+        _BIAS_VELOCITY,
+        _doc("constant bias on every entry of the object velocity (m/s, rad/s)"),
+    ] = 0.0
+    force_delay: Annotated[
+        int,
+        _DELAY_PERIODS,
+        _doc(
+            "extra delay of the grasp force sensor, control periods (on top of its "
+            "one-plant-step lag), <= 10000"
+        ),
+    ] = 0
+    force_noise: Annotated[
+        float,
+        Real(ge=0.0, le=1e6),
+        _doc("std of Gaussian noise on every entry of the measured grasp wrenches (N, N·m)"),
+    ] = 0.0
+
+
+class ActuatorsSpec(Section):
+    """``[actuators]``: actuator faults (``docs/faults.md``); saturation comes from the robots'
+    torque limits. Friction is part of the truth the controller does not know."""
+
+    delay: Annotated[
+        int,
+        _DELAY_PERIODS,
+        _doc(
+            "torque delay, whole control periods (<= 10000): the plant gets the command of that "
+            "many periods ago (zero torque before the first)"
+        ),
+    ] = 0
+    wheel_viscous: Annotated[
+        float, _FRICTION, _doc("viscous friction at each wheel, N·m·s/rad (<= 1e6)")
+    ] = 0.0
+    wheel_coulomb: Annotated[
+        float, _FRICTION, _doc("Coulomb friction at each wheel, N·m (smoothed sign, <= 1e6)")
+    ] = 0.0
+    joint_viscous: Annotated[
+        float,
+        _FRICTION,
+        _doc("viscous friction at every arm joint, N·m·s/rad (N·s/m prismatic), <= 1e6"),
+    ] = 0.0
+    joint_coulomb: Annotated[
+        float,
+        _FRICTION,
+        _doc("Coulomb friction at every arm joint, N·m (N prismatic; smoothed sign), <= 1e6"),
+    ] = 0.0
+
+
+class MismatchSpec(Section):
+    """``[mismatch]``: kinematic and payload model mismatch, the controller's model against the
+    truth (``docs/faults.md``)."""
+
+    grasp_offset: Annotated[
+        float,
+        Real(ge=0.0, le=LENGTH),
+        _doc(
+            "m: each grasp point the controller believes is this far from the true one, in a "
+            "seeded random direction (<= 1e3)"
+        ),
+    ] = 0.0
+    link_length_factor: Annotated[
+        float,
+        Real(gt=0.0, le=10.0),
+        _doc("the controller's arm joint origins' positions and tip scaled by this (<= 10)"),
+    ] = 1.0
+    wheel_radius_factor: Annotated[
+        float,
+        Real(gt=0.0, le=10.0),
+        _doc("the controller's wheel radius = factor · true radius (<= 10)"),
+    ] = 1.0
+    payload_mass_factor: Annotated[
+        float,
+        Real(gt=0.0, le=1e6),
+        _doc(
+            "the TRUE payload mass and inertia = factor · the nominal payload (the controller, "
+            "its estimates and bounds keep the nominal one), <= 1e6"
+        ),
+    ] = 1.0
+    seed: Annotated[
+        int | None,
+        Integer(ge=0, le=10**18),
+        _doc("seed of the mismatch draws (default: scenario.seed; its own stream either way)"),
+    ] = None
+
+
+FAULT_SECTIONS = ("sensors", "actuators", "mismatch")
+"""Sections left out of :func:`scenario_to_dict` when at their defaults (faults off), so a
+fault-free scenario's resolved form is what it was before faults existed."""
 
 
 PLANT_ENGINES = ("mujoco", "pinocchio")
@@ -870,6 +1024,9 @@ class Scenario(Section):
     controller: Annotated[ControllerSpec, _doc("controller name and options")]
     estimates: Annotated[EstimatesSpec, _doc("initial estimates and bounds")] = EstimatesSpec()
     noise: Annotated[NoiseSpec, _doc("measurement noise")] = NoiseSpec()
+    sensors: Annotated[SensorsSpec, _doc("measurement faults")] = SensorsSpec()
+    actuators: Annotated[ActuatorsSpec, _doc("actuator faults")] = ActuatorsSpec()
+    mismatch: Annotated[MismatchSpec, _doc("model mismatch")] = MismatchSpec()
     plant: Annotated[PlantSpec, _doc("plant options")] = PlantSpec()
     guards: Annotated[GuardsSpec, _doc("divergence guards")] = GuardsSpec()
     events: Annotated[
@@ -1051,6 +1208,10 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
     an equal :class:`Scenario`."""
     out = _dump(sc)
     out["robots"] = [_dump_robot(r) for r in sc.robots]
+    for key in FAULT_SECTIONS:
+        section = getattr(sc, key)
+        if section == type(section)():
+            del out[key]
     return out
 
 
@@ -1061,7 +1222,8 @@ def scenario_json_schema() -> dict[str, Any]:
     schema["title"] = "comanip scenario"
     schema["description"] = (
         "A comanip scenario file (docs/scenario_format.md): robots, payload, trajectory, "
-        "controller, estimates, noise, plant, guards and timed events."
+        "controller, estimates, noise, sensor and actuator faults, model mismatch, plant, "
+        "guards and timed events."
     )
     return schema
 
@@ -1084,6 +1246,9 @@ def _reference_sections() -> list[tuple[str, type[Any]]]:
         ('[trajectory] kind = "hold"', HoldSpec),
         ("[estimates]", EstimatesSpec),
         ("[noise]", NoiseSpec),
+        ("[sensors]", SensorsSpec),
+        ("[actuators]", ActuatorsSpec),
+        ("[mismatch]", MismatchSpec),
         ("[plant]", PlantSpec),
         ("[guards]", GuardsSpec),
         ('[[events]] kind = "release"', ReleaseEventSpec),

@@ -2,11 +2,13 @@
 
 :func:`run_scenario` is the convenient way to run a scenario file; it makes
 
-* the sensors from ``[noise]`` (seeded by ``noise.seed``), with the grasp force sensor one plant
-  step late;
-* the supervisor: every released robot's safe stop, from the controller's estimates
+* the sensors from ``[noise]`` (seeded by ``noise.seed``) and ``[sensors]`` (delay, biases, the
+  grasp force sensor's delay and noise, seeded from ``scenario.seed``), with the grasp force
+  sensor one plant step late;
+* the supervisor: every released robot's safe stop, from the controller's estimates and model
   (:class:`comanip.control.SafeStopSupervisor`);
-* the actuators: each robot's torque limits (:class:`comanip.stages.Actuators`);
+* the actuators: each robot's torque limits and ``[actuators]`` (torque delay, the friction of
+  the true wheels and joints) (:class:`comanip.stages.Actuators`);
 * the events of ``[[events]]``, the run settings of ``[scenario]`` and ``[guards]``;
 
 and stores the resolved scenario, the seeds and the estimates' bounds and true values with the
@@ -23,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comanip.control.supervisor import SafeStopSupervisor
+from comanip.faults import fault_seed
 from comanip.interfaces import Controller, Plant, PlantStateLike
 from comanip.results import SimResult
 from comanip.scenario.build import BuiltScenario
@@ -34,14 +37,21 @@ from comanip.scenario.model import (
 )
 from comanip.sim import Attach, Event, PayloadChange, Release, RunSettings, StopRequest, simulate
 from comanip.spatial import GRAVITY
-from comanip.stages import Actuators, MeasurementNoise, Sensors
+from comanip.stages import ActuatorFaults, Actuators, MeasurementNoise, SensorFaults, Sensors
 
 if (
     TYPE_CHECKING
 ):  # the Pinocchio plant is loaded only for a run on it (not for plant.engine = mujoco)
     from comanip.plant import PlantState
 
-__all__ = ["run_events", "run_on_plant", "run_scenario", "run_sensors", "run_settings"]
+__all__ = [
+    "run_actuators",
+    "run_events",
+    "run_on_plant",
+    "run_scenario",
+    "run_sensors",
+    "run_settings",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -64,10 +74,40 @@ def run_settings(sc: Scenario, controller_name: str | None = None) -> RunSetting
 
 
 def run_sensors(sc: Scenario) -> Sensors:
-    """The sensor stage from ``[noise]`` (its seed defaults to ``scenario.seed``)."""
+    """The sensor stage from ``[noise]`` (its seed defaults to ``scenario.seed``) and
+    ``[sensors]`` (the force noise on its own stream of ``scenario.seed``)."""
     n = sc.noise
     seed = n.seed if n.seed is not None else sc.scenario.seed
-    return Sensors(MeasurementNoise(n.q, n.zeta, n.X_o, n.V_o, int(seed)))
+    f = sc.sensors
+    faults = SensorFaults(
+        delay=f.delay,
+        bias_q=f.bias_q,
+        bias_zeta=f.bias_zeta,
+        bias_X_o=f.bias_X_o,
+        bias_V_o=f.bias_V_o,
+        force_delay=f.force_delay,
+        force_noise=f.force_noise,
+        force_seed=fault_seed(sc.scenario.seed, "force_noise"),
+    )
+    return Sensors(MeasurementNoise(n.q, n.zeta, n.X_o, n.V_o, int(seed)), faults)
+
+
+def run_actuators(built: BuiltScenario) -> Actuators:
+    """The actuator stage: the true robots' torque limits, and ``[actuators]`` with the true
+    wheel geometry (friction acts on the truth)."""
+    a = built.scenario.actuators
+    faults = ActuatorFaults(
+        delay=a.delay,
+        wheel_viscous=a.wheel_viscous,
+        wheel_coulomb=a.wheel_coulomb,
+        joint_viscous=a.joint_viscous,
+        joint_coulomb=a.joint_coulomb,
+    )
+    return Actuators(
+        [r.torque_limits() for r in built.robots],
+        faults,
+        [(r.platform.wheel_radius, r.platform.half_track) for r in built.robots],
+    )
 
 
 def run_events(sc: Scenario) -> tuple[Event, ...]:
@@ -105,7 +145,9 @@ def _estimate_extras(built: BuiltScenario) -> dict[str, FloatArray]:
             extras[f"theta_lower_bodies_{i}"] = np.array([b.bounds.lower for b in robot_est])
             extras[f"theta_upper_bodies_{i}"] = np.array([b.bounds.upper for b in robot_est])
     if built.truth is not None:
-        extras["theta_true_object"] = np.asarray(built.truth.theta_object)
+        # The plant's object (mismatch.payload_mass_factor scales it; built.truth, what the
+        # estimates were built on, is the nominal one).
+        extras["theta_true_object"] = np.asarray(built.payload.inertia.theta())
         for i, th in enumerate(built.truth.theta_bodies):
             extras[f"theta_true_bodies_{i}"] = np.asarray(th)
     return extras
@@ -192,8 +234,9 @@ def run_on_plant(
         run_settings(sc),
         initial_state,
         sensors=run_sensors(sc),
-        supervisor=SafeStopSupervisor(built.robots, fallback, gravity=gravity),
-        actuators=Actuators([r.torque_limits() for r in built.robots]),
+        # The supervisor is the robots' own controller side: it knows their model, not the truth.
+        supervisor=SafeStopSupervisor(built.model_robots, fallback, gravity=gravity),
+        actuators=run_actuators(built),
         events=run_events(sc),
         payload=built.payload,
         stop=stop,
