@@ -293,8 +293,10 @@ class BuiltScenario:
     def make_controller(self) -> Any:
         """A fresh controller: ``comanip.control.CONTROLLERS[name](robots, payload, trajectory,
         options, truth)`` on the controller's model (:attr:`model_robots`,
-        :attr:`model_payload`). With kinematic mismatch its start check tolerates the
-        mismatch's own grasp gap at the start (:func:`_start_gap`) on top of its default.
+        :attr:`model_payload`). With kinematic mismatch or measurement biases its start check
+        tolerates the grasp gap they make at the start (:meth:`_start_gap`) on top of its
+        default (the check is there to catch robots in the wrong order, not the faults asked
+        for).
 
         Raises
         ------
@@ -326,11 +328,18 @@ class BuiltScenario:
 
     def _start_gap(self) -> float:
         """Largest distance (m, or rad of yaw) at the start between a robot's grasp frame and
-        its grasp on the object, both as the CONTROLLER computes them from the true start
-        configurations: 0 without kinematic mismatch."""
-        if self.controller_robots is None and self.controller_payload is None:
+        its grasp on the object, both as the CONTROLLER computes them from the start it
+        measures (biased by ``sensors.bias_q``, ``sensors.bias_X_o``): 0 without kinematic
+        mismatch or those biases."""
+        bias_q, bias_X = self.scenario.sensors.bias_q, self.scenario.sensors.bias_X_o
+        if (
+            self.controller_robots is None
+            and self.controller_payload is None
+            and bias_q == 0.0
+            and bias_X == 0.0
+        ):
             return 0.0
-        X0 = _initial_pose(self.scenario.payload)
+        X0 = _initial_pose(self.scenario.payload) + bias_X
         payload = self.model_payload
         targets = grasp_poses(payload, X0)
         k = payload.task_dim
@@ -338,7 +347,7 @@ class BuiltScenario:
         for i, (robot, q) in enumerate(
             zip(self.model_robots, self.start_configurations, strict=True)
         ):
-            pose = grasp_pose(robot, q, k)
+            pose = grasp_pose(robot, q + bias_q, k)
             gap = max(gap, float(np.linalg.norm(pose[:3] - targets[i, :3])))
             if k == 4:
                 yaw = float(np.angle(np.exp(1j * (pose[3] - targets[i, 3]))))
