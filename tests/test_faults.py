@@ -599,3 +599,28 @@ def test_fault_sections_at_their_defaults_leave_the_resolved_scenario_as_it_was(
     faulty = scenario_to_dict(parse_scenario(_raw(0.01, sensors={"delay": 2})))
     assert faulty["sensors"]["delay"] == 2
     assert parse_scenario(faulty) == parse_scenario(_raw(0.01, sensors={"delay": 2}))
+
+
+def test_actuator_faults_and_the_true_payload_reach_the_mujoco_plant() -> None:
+    """The stages sit outside the plant, so the second engine gets them unchanged: the torque
+    delay and friction from the recorded rates; the MuJoCo plant is built on the true
+    (scaled) payload of the built scenario."""
+    pytest.importorskip("mujoco")
+    from comanip.mujoco_plant import MujocoPlant
+
+    c_w, c_j, f = 0.5, 0.3, 1.2
+    built = _built(
+        0.02,
+        plant={"engine": "mujoco"},
+        actuators={"delay": 1, "wheel_viscous": c_w, "joint_viscous": c_j},
+        mismatch={"payload_mass_factor": f},
+    )
+    r = run_scenario(built, progress=False)
+    assert r.success, r.message
+    assert MujocoPlant(built.robots, built.payload).payload_inertia.mass == f * 1.0
+    for i in range(2):
+        commanded = r.extras[f"tau_command_{i}"]
+        delayed = np.vstack([np.zeros(4), commanded[:-1]])
+        rates = np.array([_wheel_and_joint_rates(z, 0.5, 0.5) for z in r.zeta[i]])
+        expected = delayed - np.array([c_w, c_w, c_j, c_j]) * rates
+        np.testing.assert_allclose(r.tau[i], expected, rtol=1e-12, atol=1e-15)
