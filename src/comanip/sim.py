@@ -431,7 +431,8 @@ def simulate(
         The released robots' own law (e.g. :class:`comanip.control.SafeStopSupervisor`);
         required for a run with release events.
     actuators : Actuators, optional
-        Torque saturation (default: none).
+        Torque saturation, torque delay and friction (default: none); it gets the true state
+        with the command.
     events : sequence of Release, Attach, PayloadChange
         Applied in time order.
     payload : Payload, optional
