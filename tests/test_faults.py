@@ -515,10 +515,11 @@ def test_payload_mass_factor_scales_the_true_payload_only() -> None:
     assert plant.mass == f * nominal.mass
     np.testing.assert_array_equal(plant.inertia, f * nominal.inertia)
     assert built.model_payload.inertia.mass == nominal.mass
-    for a, b in ((built.estimates[0], plain.estimates[0]),):
-        assert np.array_equal(a.theta0, b.theta0)
-        assert np.array_equal(a.bounds.lower, b.bounds.lower)
-        assert np.array_equal(a.bounds.upper, b.bounds.upper)
+    # The object's estimate and bounds are those of the nominal payload, not of the truth.
+    a, b = built.estimates[0], plain.estimates[0]
+    assert np.array_equal(a.theta0, b.theta0)
+    assert np.array_equal(a.bounds.lower, b.bounds.lower)
+    assert np.array_equal(a.bounds.upper, b.bounds.upper)
     assert built.make_controller().payload.inertia.mass == nominal.mass
     r = run_scenario(built, progress=False)
     np.testing.assert_allclose(r.extras["theta_true_object"], f * nominal.theta(), rtol=1e-15)
