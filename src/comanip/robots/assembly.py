@@ -46,7 +46,7 @@ from comanip.robots.description import JointType, MobileManipulator
 from comanip.robots.kinematics import chain_poses, task_jacobian
 from comanip.spatial import wrap_angle, yaw_of
 
-__all__ = ["AssemblyMethod", "assemble", "assemble_robot", "pose_residual"]
+__all__ = ["AssemblyMethod", "assemble", "assemble_robot", "default_posture", "pose_residual"]
 
 FloatArray = NDArray[np.float64]
 
@@ -207,6 +207,19 @@ def _geometric_guess(
     return np.concatenate([target[:2] - p0[:2], q_arm])
 
 
+def default_posture(robot: MobileManipulator) -> FloatArray:
+    """The arm configuration inverse kinematics starts from when none is given: the middle of
+    each joint's limits, 0 where a joint is unlimited (clipped into a one-sided limit)."""
+    lower, upper = robot.position_limits()
+    mid = np.where(np.isfinite(lower) & np.isfinite(upper), 0.5 * (lower + upper), 0.0)
+    return np.asarray(np.clip(mid, lower, upper), dtype=float)
+
+
+def _has_limits(robot: MobileManipulator) -> bool:
+    lower, upper = robot.position_limits()
+    return bool(np.any(np.isfinite(lower)) or np.any(np.isfinite(upper)))
+
+
 def _levenberg_marquardt(
     robot: MobileManipulator,
     target: FloatArray,
@@ -214,14 +227,33 @@ def _levenberg_marquardt(
     u0: FloatArray,
     k: int,
     max_iter: int,
+    posture: FloatArray | None = None,
+    posture_weight: float = 0.0,
 ) -> tuple[FloatArray, float]:
-    """Minimise |pose_residual|² over u from u0; returns (q, max-abs residual)."""
+    """Minimise |pose_residual|² (+ w² |q_arm - posture|²) over u from u0 with the arm joints
+    kept inside their position limits (each step projected onto the box); returns (q, max-abs
+    pose residual)."""
+    lower, upper = robot.position_limits()
+    n = robot.n_joints
+    regularise = posture is not None and posture_weight > 0.0
 
     def q_of(u: FloatArray) -> FloatArray:
         return np.concatenate([u[:2], [heading], u[2:]])
 
-    u = u0.copy()
-    r = pose_residual(robot, q_of(u), target)
+    def residual(u: FloatArray) -> FloatArray:
+        r = pose_residual(robot, q_of(u), target)
+        if regularise:
+            assert posture is not None
+            r = np.concatenate([r, posture_weight * (u[2:] - posture)])
+        return r
+
+    def project(u: FloatArray) -> FloatArray:
+        out = u.copy()
+        out[2:] = np.clip(out[2:], lower, upper)
+        return out
+
+    u = project(u0)
+    r = residual(u)
     cost = float(r @ r)
     lam = 1e-3
     n_u = u.size
@@ -230,6 +262,8 @@ def _levenberg_marquardt(
         if float(np.max(np.abs(r))) < 1e-15:
             break
         Jr = _residual_jacobian(robot, q_of(u), k)
+        if regularise:
+            Jr = np.vstack([Jr, np.hstack([np.zeros((n, 2)), posture_weight * np.eye(n)])])
         A = Jr.T @ Jr
         g = Jr.T @ r
         improved = False
@@ -237,8 +271,8 @@ def _levenberg_marquardt(
         # can have zero diagonal entries at a singular configuration.
         while lam < 1e12:
             step = np.linalg.solve(A + lam * np.eye(n_u), -g)
-            u_new = u + step
-            r_new = pose_residual(robot, q_of(u_new), target)
+            u_new = project(u + step)
+            r_new = residual(u_new)
             cost_new = float(r_new @ r_new)
             if cost_new < cost:
                 u, r, cost = u_new, r_new, cost_new
@@ -248,15 +282,53 @@ def _levenberg_marquardt(
             lam *= 10.0
         if not improved:
             break  # no descent direction left: a local minimum (or converged to rounding)
-    return q_of(u), float(np.max(np.abs(r)))
+    return q_of(u), float(np.max(np.abs(pose_residual(robot, q_of(u), target))))
 
 
 def _wrap_revolute(robot: MobileManipulator, q: FloatArray) -> FloatArray:
-    """Revolute joint angles wrapped to [-π, π) (the pose is unchanged)."""
+    """Revolute joint angles wrapped to [-π, π) (the pose is unchanged); a joint with position
+    limits keeps its value if it lies inside them, else takes the turn-shifted value that
+    does (if any)."""
     out = q.copy()
     for j, joint in enumerate(robot.arm.joints):
-        if joint.kind is JointType.REVOLUTE:
+        if joint.kind is not JointType.REVOLUTE:
+            continue
+        lo = -np.inf if joint.lower is None else joint.lower
+        hi = np.inf if joint.upper is None else joint.upper
+        if joint.lower is None and joint.upper is None:
             out[3 + j] = float(wrap_angle(out[3 + j]))
+            continue
+        if lo <= out[3 + j] <= hi:
+            continue
+        for turns in (-2, -1, 1, 2):
+            shifted = out[3 + j] + 2.0 * np.pi * turns
+            if lo <= shifted <= hi:
+                out[3 + j] = shifted
+                break
+    return out
+
+
+def _limit_violations(robot: MobileManipulator, q: FloatArray, tol: float = 1e-12) -> list[str]:
+    """Readable list of the arm joints outside their position limits at q."""
+    lower, upper = robot.position_limits()
+    out = []
+    for j, joint in enumerate(robot.arm.joints):
+        v = float(q[3 + j])
+        if not lower[j] - tol <= v <= upper[j] + tol:
+            out.append(f"joint {joint.name!r} = {v:.6g} outside [{lower[j]:.6g}, {upper[j]:.6g}]")
+    return out
+
+
+def _at_limits(robot: MobileManipulator, q: FloatArray, tol: float = 1e-9) -> list[str]:
+    """The arm joints sitting on a position limit at q (where a limited search got stuck)."""
+    lower, upper = robot.position_limits()
+    out = []
+    for j, joint in enumerate(robot.arm.joints):
+        v = float(q[3 + j])
+        if abs(v - lower[j]) <= tol:
+            out.append(f"{joint.name!r} at its lower limit {lower[j]:.6g}")
+        elif abs(v - upper[j]) <= tol:
+            out.append(f"{joint.name!r} at its upper limit {upper[j]:.6g}")
     return out
 
 
@@ -346,21 +418,40 @@ def assemble_robot(
         residual = float(np.max(np.abs(pose_residual(robot, q, target))))
     else:
         n = robot.n_joints
+        limited = _has_limits(robot)
         if q_arm0 is None:
-            arm0 = np.zeros(n)
+            arm0 = default_posture(robot) if limited else np.zeros(n)
         else:
             arm0 = np.asarray(q_arm0, dtype=float)
             if arm0.shape != (n,):
                 raise DimensionError(f"{label}: q_arm0 must have shape ({n},), got {arm0.shape}")
+        # A redundant robot (2 + n > k) has a family of solutions: with a preferred posture
+        # (given, or implied by joint limits) a first pass also pulls the arm towards it, and
+        # a second pass from there solves the pose exactly (the posture term then off). Robots
+        # without either keep the plain search (and the configurations they had before).
+        weight = 0.1 if (q_arm0 is not None or limited) and robot.n_dof > k else 0.0
         # Deterministic restarts: the same inputs always give the same configuration.
         rng = np.random.default_rng(0)
+        lower, upper = robot.position_limits()
         revolute = np.array([j.kind is JointType.REVOLUTE for j in robot.arm.joints])
-        starts = [arm0] + [
-            np.where(revolute, rng.uniform(-np.pi, np.pi, n), arm0) for _ in range(_N_RESTARTS)
-        ]
+        lo = np.maximum(lower, -np.pi)
+        hi = np.minimum(upper, np.pi)
+        both = np.isfinite(lower) & np.isfinite(upper)
+        starts = [arm0]
+        for _ in range(_N_RESTARTS):
+            draw = rng.uniform(0.0, 1.0, n)
+            guess = np.where(revolute, lo + (hi - lo) * draw, arm0)
+            span = np.where(both, upper - lower, 0.0)  # no inf - inf where unlimited
+            guess = np.where(~revolute & both, np.where(both, lower, 0.0) + span * draw, guess)
+            starts.append(guess)
         q, residual = np.empty(robot.nq), np.inf
         for arm_start in starts:
             u0 = _geometric_guess(robot, target, heading, arm_start)
+            if weight > 0.0:
+                q_pre, _ = _levenberg_marquardt(
+                    robot, target, heading, u0, k, max_iter, arm0, weight
+                )
+                u0 = np.concatenate([q_pre[:2], q_pre[3:]])
             q_try, res_try = _levenberg_marquardt(robot, target, heading, u0, k, max_iter)
             if res_try < residual:
                 q, residual = q_try, res_try
@@ -370,11 +461,22 @@ def assemble_robot(
 
     sigma = _smallest_singular_value(robot, q, k)
     if not residual <= tol:
+        stuck = _at_limits(robot, q)
         raise ConfigError(
             f"{label}: cannot assemble: out of reach: no configuration at heading "
             f"{heading:.6g} puts the grasp frame on its target; best residual {residual:.3g} "
             f"(tol {tol:.3g}), task Jacobian smallest singular value there {sigma:.3g} "
-            "(a target beyond the workspace boundary)"
+            + (
+                f"(within the joint limits; best try has {', '.join(stuck)})"
+                if stuck
+                else "(a target beyond the workspace boundary)"
+            )
+        )
+    outside = _limit_violations(robot, q)
+    if outside:
+        raise ConfigError(
+            f"{label}: cannot assemble: start outside the joint limits: {'; '.join(outside)} "
+            f"(residual {residual:.3g})"
         )
     if not sigma >= singular_tol:
         raise ConfigError(

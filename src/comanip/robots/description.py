@@ -104,6 +104,9 @@ class Joint:
         Pose of the joint (child) frame in the parent frame at q = 0.
     torque_limit : float or None
         Optional actuator saturation |τ| <= torque_limit (N·m or N).
+    lower, upper : float or None
+        Optional position limits ``lower <= q <= upper`` (rad or m; None: unlimited on that
+        side). Inverse kinematics keeps start poses inside them (:mod:`comanip.robots.assembly`).
     """
 
     name: str
@@ -111,6 +114,8 @@ class Joint:
     axis: FloatArray
     origin: Transform = field(default_factory=Transform)
     torque_limit: float | None = None
+    lower: float | None = None
+    upper: float | None = None
 
     def __post_init__(self) -> None:
         axis = _frozen(self.axis, (3,), f"joint {self.name!r}: axis")
@@ -127,6 +132,19 @@ class Joint:
             raise ModelError(
                 f"joint {self.name!r}: torque_limit must be > 0 and finite or None, "
                 f"got {self.torque_limit}"
+            )
+        for side in ("lower", "upper"):
+            value = getattr(self, side)
+            if value is None:
+                continue
+            if not np.isfinite(value):
+                raise ModelError(
+                    f"joint {self.name!r}: {side} limit must be finite or None, got {value}"
+                )
+            object.__setattr__(self, side, float(value))
+        if self.lower is not None and self.upper is not None and not self.lower <= self.upper:
+            raise ModelError(
+                f"joint {self.name!r}: lower limit {self.lower} must be <= upper limit {self.upper}"
             )
         object.__setattr__(self, "axis", axis)
 
@@ -277,6 +295,12 @@ class MobileManipulator:
         Bt = np.eye(self.n_dof)
         Bt[:2, :2] = self.platform.wheel_map()
         return Bt
+
+    def position_limits(self) -> tuple[FloatArray, FloatArray]:
+        """Arm joint position limits (lower, upper), each shape (n,); ∓inf where none."""
+        lower = np.array([-np.inf if j.lower is None else j.lower for j in self.arm.joints])
+        upper = np.array([np.inf if j.upper is None else j.upper for j in self.arm.joints])
+        return lower, upper
 
     def torque_limits(self) -> FloatArray:
         """Per-actuator saturation limits (inf where none)."""

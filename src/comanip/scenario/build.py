@@ -42,13 +42,21 @@ from comanip.scenario.model import (
     HoldSpec,
     PayloadSpec,
     PiecewiseQuinticSpec,
+    PlatformSpec,
+    PoseWaypointsSpec,
     QuinticSinusoidSpec,
     RobotSpec,
     Scenario,
     TransformSpec,
 )
 from comanip.spatial import axis_angle, rot_x, rot_y, rot_z
-from comanip.trajectories import Hold, PiecewiseQuintic, QuinticSinusoid, Trajectory
+from comanip.trajectories import (
+    Hold,
+    PiecewiseQuintic,
+    PoseWaypoints,
+    QuinticSinusoid,
+    Trajectory,
+)
 
 if TYPE_CHECKING:  # the plant module imports Pinocchio: only a run needs it
     from comanip.plant import Plant, PlantState
@@ -99,13 +107,7 @@ def _inertia(mass: float, com: tuple[float, ...], inertia: Any, path: str) -> Ri
 
 
 def _explicit_robot(name: str, d: DescriptionSpec, path: str) -> MobileManipulator:
-    pf = d.platform
-    platform = DifferentialDrivePlatform(
-        wheel_radius=pf.wheel_radius,
-        half_track=pf.half_track,
-        inertia=_inertia(pf.mass, pf.com, pf.inertia, f"{path}.platform.inertia"),
-        wheel_torque_limit=pf.wheel_torque_limit,
-    )
+    platform = _platform(d.platform, f"{path}.platform")
     joints = tuple(
         Joint(j.name, JointType(j.kind), np.array(j.axis), _transform(j.origin), j.torque_limit)
         for j in d.joints
@@ -118,11 +120,44 @@ def _explicit_robot(name: str, d: DescriptionSpec, path: str) -> MobileManipulat
     return MobileManipulator(name, platform, arm, _transform(d.mount))
 
 
+def _platform(pf: PlatformSpec, path: str) -> DifferentialDrivePlatform:
+    return DifferentialDrivePlatform(
+        wheel_radius=pf.wheel_radius,
+        half_track=pf.half_track,
+        inertia=_inertia(pf.mass, pf.com, pf.inertia, f"{path}.inertia"),
+        wheel_torque_limit=pf.wheel_torque_limit,
+    )
+
+
+def _urdf_robot(name: str, spec: RobotSpec, path: str) -> MobileManipulator:
+    """A URDF arm on its platform (:mod:`comanip.robots.urdf`); converted once, here."""
+    from comanip.robots import urdf
+
+    assert spec.urdf is not None and spec.base_link is not None and spec.tip_link is not None
+    tip = _transform(spec.tip) if spec.tip is not None else None
+    try:
+        arm = urdf.arm_from_urdf(spec.urdf, spec.base_link, spec.tip_link, tip=tip)
+        if spec.platform_from_urdf:
+            base = urdf.platform_from_urdf(spec.urdf, spec.base_link, arm.joint_names)
+            platform, mount = base.platform, base.mount
+        else:
+            if spec.platform is not None:
+                platform = _platform(spec.platform, f"{path}.platform")
+            else:
+                platform = PRESETS["li_ge_wang_2008"]("platform").platform
+            mount = _transform(spec.mount) if spec.mount is not None else Transform()
+    except ConfigError as exc:
+        raise ConfigError(f"{path}.urdf: {exc}") from None
+    return MobileManipulator(name, platform, arm.arm, mount)
+
+
 def build_robot(spec: RobotSpec, index: int) -> MobileManipulator:
     """The mobile manipulator of ``robots[index]``."""
     path = f"robots[{index}]"
     name = spec.name if spec.name is not None else f"robot{index + 1}"
     try:
+        if spec.urdf is not None:
+            return _urdf_robot(name, spec, path)
         if spec.description is not None:
             return _explicit_robot(name, spec.description, f"{path}.description")
         assert spec.preset is not None  # checked by RobotSpec.__validate__
@@ -166,6 +201,8 @@ def build_trajectory(spec: Any) -> Trajectory:
             )
         if isinstance(spec, PiecewiseQuinticSpec):
             return PiecewiseQuintic(np.array(spec.waypoints), np.array(spec.times))
+        if isinstance(spec, PoseWaypointsSpec):
+            return PoseWaypoints(np.array(spec.waypoints), np.array(spec.times))
         if isinstance(spec, HoldSpec):
             return Hold(np.array(spec.pose))
     except ConfigError as exc:
@@ -185,6 +222,26 @@ def _initial_pose(spec: PayloadSpec) -> FloatArray:
         R = axis_angle(off[3:] / angle, angle)
         X[3:] = (R @ X[3:].reshape(3, 3)).reshape(9)
     return X
+
+
+def _posture(robot: MobileManipulator, spec: RobotSpec, index: int) -> FloatArray | None:
+    """``robots[i].posture`` checked against the arm (None: the solver's default)."""
+    if spec.posture is None:
+        return None
+    posture = np.array(spec.posture, dtype=float)
+    n = robot.n_joints
+    if posture.shape != (n,):
+        raise ConfigError(
+            f"robots[{index}].posture: expected {n} values (one per arm joint), got {posture.size}"
+        )
+    lower, upper = robot.position_limits()
+    for k, joint in enumerate(robot.arm.joints):
+        if not lower[k] <= posture[k] <= upper[k]:
+            raise ConfigError(
+                f"robots[{index}].posture[{k}]: joint {joint.name!r} value {posture[k]:.6g} is "
+                f"outside its limits [{lower[k]:.6g}, {upper[k]:.6g}]"
+            )
+    return posture
 
 
 @dataclasses.dataclass(frozen=True)
@@ -479,7 +536,15 @@ def build(sc: Scenario) -> BuiltScenario:
     for i, (robot, spec) in enumerate(zip(robots, sc.robots, strict=True)):
         try:
             with _absurd(f"robots[{i}]"):
-                q0.append(assemble_robot(robot, targets[i], spec.heading, i))
+                q0.append(
+                    assemble_robot(
+                        robot,
+                        targets[i],
+                        spec.heading,
+                        i,
+                        q_arm0=_posture(robot, spec, i),
+                    )
+                )
         except ConfigError as exc:
             raise ConfigError(
                 f"robots[{i}]: unreachable start (payload.initial_pose "

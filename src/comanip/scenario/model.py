@@ -74,6 +74,7 @@ __all__ = [
     "PiecewiseQuinticSpec",
     "PlantSpec",
     "PlatformSpec",
+    "PoseWaypointsSpec",
     "QuinticSinusoidSpec",
     "ReleaseEventSpec",
     "RobotSpec",
@@ -379,7 +380,9 @@ class RobotSpec(Section):
         str | None, Text(max_length=200), _doc("robot name (default: robot1, robot2, ...)")
     ] = None
     preset: Annotated[
-        str | None, Choice(lambda: PRESETS.keys()), _doc("preset robot (give this or description)")
+        str | None,
+        Choice(lambda: PRESETS.keys()),
+        _doc("preset robot (give one of preset, description or urdf)"),
     ] = None
     parameters: Annotated[
         dict[str, Any],
@@ -389,9 +392,55 @@ class RobotSpec(Section):
             "inertias up to 1e5 kg·m², lengths 1e-4 to 1e3 m, torque limits up to 1e9 or inf (none)"
         ),
     ] = Field(default_factory=dict)
-    description: Annotated[DescriptionSpec | None, _doc("explicit robot (give this or preset)")] = (
-        None
-    )
+    description: Annotated[
+        DescriptionSpec | None, _doc("explicit robot (give one of preset, description or urdf)")
+    ] = None
+    # ---- an arm read from a URDF (comanip.robots.urdf), mounted on a platform
+    urdf: Annotated[
+        str | None,
+        Text(max_length=4096),
+        _doc(
+            "arm from a URDF: 'example-robot-data:NAME' (ur5, panda, tiago, ...: "
+            "pip install comanip[robots]) or a file path (relative to the scenario file)"
+        ),
+    ] = None
+    base_link: Annotated[
+        str | None, Text(max_length=200), _doc("URDF link the arm chain starts from (with urdf)")
+    ] = None
+    tip_link: Annotated[
+        str | None, Text(max_length=200), _doc("URDF link the arm chain ends at (with urdf)")
+    ] = None
+    tip: Annotated[
+        TransformSpec | None, _doc("grasp frame in tip_link's frame (with urdf; default: identity)")
+    ] = None
+    mount: Annotated[
+        TransformSpec | None,
+        _doc(
+            "pose of base_link in the platform frame P (with urdf and platform or the default "
+            "platform; default: identity)"
+        ),
+    ] = None
+    platform: Annotated[
+        PlatformSpec | None,
+        _doc("the platform carrying a URDF arm (default: the li_ge_wang_2008 preset's platform)"),
+    ] = None
+    platform_from_urdf: Annotated[
+        bool,
+        Boolean(),
+        _doc(
+            "with urdf: read the differential-drive platform (mass, inertia, wheel radius, half "
+            "track) from the same file, base_link being the platform body (TIAGo)"
+        ),
+    ] = False
+    posture: Annotated[
+        tuple[float, ...] | None,
+        Vector(_POSITION, min_length=1, max_length=64),
+        _doc(
+            "arm joint values the start-pose inverse kinematics starts from and stays near (a "
+            "redundant arm has many solutions), rad or m; default: the middle of each joint's "
+            "limits (0 where unlimited)"
+        ),
+    ] = None
     heading: Annotated[
         float,
         _ANGLE,
@@ -408,12 +457,35 @@ class RobotSpec(Section):
 
     @model_validator(mode="after")
     def _preset_or_description(self) -> RobotSpec:
-        if (self.preset is None) == (self.description is None):
+        given = [k for k in ("preset", "description", "urdf") if getattr(self, k) is not None]
+        if len(given) != 1:
             raise refuse(
                 "",
-                "expected exactly one of 'preset' or 'description', got "
-                + ("both" if self.preset is not None else "neither"),
+                "expected exactly one of 'preset', 'description' or 'urdf', got "
+                + (" and ".join(repr(k) for k in given) if given else "none"),
             )
+        urdf_keys = ("base_link", "tip_link", "tip", "mount", "platform")
+        if self.urdf is None:
+            for key in (*urdf_keys, "platform_from_urdf"):
+                if getattr(self, key) not in (None, False):
+                    raise refuse(key, "only allowed with 'urdf'")
+        else:
+            for key in ("base_link", "tip_link"):
+                if getattr(self, key) is None:
+                    raise refuse(key, "missing required key (with 'urdf')")
+            if self.platform_from_urdf and self.platform is not None:
+                raise refuse(
+                    "platform", "expected one of 'platform' or 'platform_from_urdf', got both"
+                )
+            if self.platform_from_urdf and self.mount is not None:
+                raise refuse(
+                    "mount",
+                    "not allowed with 'platform_from_urdf' (the file places base_link on the "
+                    "platform)",
+                )
+            if self.parameters:
+                raise refuse("parameters", "only allowed with a preset")
+            return self
         if self.preset is None:
             if self.parameters:
                 raise refuse(
@@ -465,6 +537,8 @@ def _dump_robot(robot: RobotSpec) -> dict[str, Any]:
     out["parameters"] = params
     if not params:
         del out["parameters"]
+    if not robot.platform_from_urdf:
+        del out["platform_from_urdf"]  # the default: robots without a URDF dump as before
     return out
 
 
@@ -629,6 +703,40 @@ class PiecewiseQuinticSpec(Section):
         return self
 
 
+class PoseWaypointsSpec(Section):
+    """``kind = "pose_waypoints"``: the 6-DoF task's rest-to-rest motion through poses (x, y, z,
+    roll, pitch, yaw): straight in position, along the SO(3) geodesic in orientation
+    (:class:`comanip.trajectories.PoseWaypoints`)."""
+
+    kind: Annotated[Literal["pose_waypoints"], _doc("trajectory kind (task_dim = 6 only)")]
+    waypoints: Annotated[
+        tuple[tuple[float, ...], ...],
+        Vector(Vector(_POSITION, length=6), min_length=2),
+        _doc("poses (x, y, z, roll, pitch, yaw), m and rad (R = Rz Ry Rx), passed at rest"),
+    ]
+    times: Annotated[
+        tuple[float, ...],
+        Vector(Real(ge=0.0, le=DURATION_MAX), min_length=2),
+        _doc("time of each waypoint, s, strictly increasing, <= 1e6"),
+    ]
+
+    @model_validator(mode="after")
+    def _times_increase(self) -> PoseWaypointsSpec:
+        if len(self.times) != len(self.waypoints):
+            raise refuse(
+                "times",
+                f"expected one time per waypoint ({len(self.waypoints)}), got {len(self.times)}",
+            )
+        for j in range(1, len(self.times)):
+            if not self.times[j] > self.times[j - 1]:
+                raise refuse(
+                    f"times[{j}]",
+                    f"expected strictly increasing times, got {self.times[j]:g} after "
+                    f"{self.times[j - 1]:g}",
+                )
+        return self
+
+
 class HoldSpec(Section):
     """``kind = "hold"``: stay at a pose."""
 
@@ -639,7 +747,8 @@ class HoldSpec(Section):
 
 
 TrajectorySpec = Annotated[
-    QuinticSinusoidSpec | PiecewiseQuinticSpec | HoldSpec, Field(discriminator="kind")
+    QuinticSinusoidSpec | PiecewiseQuinticSpec | PoseWaypointsSpec | HoldSpec,
+    Field(discriminator="kind"),
 ]
 """``[trajectory]``: one of the trajectory kinds, selected by ``kind``."""
 
@@ -910,6 +1019,16 @@ class Scenario(Section):
 def _check_trajectory(traj: Any, pay: PayloadSpec) -> None:
     """Vector lengths of the trajectory against the payload's pose size."""
     n = pay.pose_size
+    six = pay.task_dim == 6
+    if isinstance(traj, PoseWaypointsSpec) != six and not isinstance(traj, HoldSpec):
+        raise refuse(
+            "trajectory.kind",
+            "expected 'pose_waypoints' or 'hold' for task_dim 6"
+            if six
+            else f"'pose_waypoints' needs payload.task_dim = 6, got {pay.task_dim}",
+        )
+    if isinstance(traj, PoseWaypointsSpec):
+        return
     if isinstance(traj, QuinticSinusoidSpec):
         for key, vec in (("start", traj.start), ("end", traj.end)):
             if vec is not None and len(vec) != n:
@@ -1075,12 +1194,14 @@ def _reference_sections() -> list[tuple[str, type[Any]]]:
         ("robots[i].description.platform", PlatformSpec),
         ("robots[i].description.joints[j]", JointSpec),
         ("robots[i].description.links[j]", LinkSpec),
+        ("robots[i].platform (with urdf)", PlatformSpec),
         ("transforms (mount, tip, joints[j].origin)", TransformSpec),
         ("[payload]", PayloadSpec),
         ("[[payload.grasps]]", GraspSpec),
         ("payload.layout", GraspLayoutSpec),
         ('[trajectory] kind = "quintic_sinusoid"', QuinticSinusoidSpec),
         ('[trajectory] kind = "piecewise_quintic"', PiecewiseQuinticSpec),
+        ('[trajectory] kind = "pose_waypoints"', PoseWaypointsSpec),
         ('[trajectory] kind = "hold"', HoldSpec),
         ("[estimates]", EstimatesSpec),
         ("[noise]", NoiseSpec),
