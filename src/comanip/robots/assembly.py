@@ -264,6 +264,14 @@ def _levenberg_marquardt(
         Jr = _residual_jacobian(robot, q_of(u), k)
         if regularise:
             Jr = np.vstack([Jr, np.hstack([np.zeros((n, 2)), posture_weight * np.eye(n)])])
+        # Active set: a joint on a limit whose descent direction points out of the box is held
+        # there (its column dropped), so that projection does not stall the other joints.
+        g_full = Jr.T @ r
+        held = np.zeros(n_u, dtype=bool)
+        held[2:] = ((u[2:] <= lower) & (g_full[2:] > 0.0)) | ((u[2:] >= upper) & (g_full[2:] < 0.0))
+        if np.any(held):
+            Jr = Jr.copy()
+            Jr[:, held] = 0.0
         A = Jr.T @ Jr
         g = Jr.T @ r
         improved = False

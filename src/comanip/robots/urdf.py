@@ -49,10 +49,14 @@ distribution's file list (:data:`KNOWN_ROBOTS`).
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import math
+import os
+import sys
+import tempfile
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -187,13 +191,40 @@ def _pin() -> Any:
     return pinocchio
 
 
+@contextlib.contextmanager
+def _captured_stderr() -> Iterator[list[str]]:
+    """Capture what C++ code (urdfdom) writes to file descriptor 2 while the block runs: the CLI
+    prints exactly one error line, so the parser's own diagnostics are collected and the first
+    one is put into the message instead."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # pragma: no cover - no stderr descriptor: nothing to capture
+        yield lines
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            text = sink.read().decode("utf-8", "replace")
+            lines.extend(line.strip() for line in text.splitlines() if line.strip())
+
+
 def _model(text: str, path: Path) -> Any:
     pin = _pin()
     try:
-        return pin.buildModelFromXML(text)
+        with _captured_stderr() as diagnostics:
+            return pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(f"urdf: {str(path)!r} is not a valid URDF: {first}") from None
+        errors = [d for d in diagnostics if d.startswith("Error:")]
+        detail = errors[0].removeprefix("Error:").strip() if errors else first
+        raise ConfigError(f"urdf: {str(path)!r} is not a valid URDF: {detail}") from None
 
 
 def _link_names(model: Any) -> list[str]:

@@ -394,6 +394,7 @@ def load_scenario(source: str | Path, overrides: Iterable[str] = ()) -> Scenario
     raw, label = read_raw(source)
     raw = apply_overrides(raw, overrides)
     _check_counts(raw, label)
+    _anchor_urdf_paths(raw, Path(label))
     if "scenario" in raw and isinstance(raw["scenario"], dict) and "name" not in raw["scenario"]:
         # A file without a name is named after itself.
         raw["scenario"]["name"] = Path(label).stem
@@ -406,6 +407,19 @@ def load_scenario(source: str | Path, overrides: Iterable[str] = ()) -> Scenario
         raise ConfigError(
             f"{label}: cannot be used: {type(exc).__name__}: {str(exc).split(';')[0]}"
         ) from exc
+
+
+def _anchor_urdf_paths(raw: Mapping[str, Any], source: Path) -> None:
+    """Make a relative ``robots[i].urdf`` file path relative to the scenario file's folder
+    (in place; packaged names ``example-robot-data:NAME`` and absolute paths are kept)."""
+    robots = raw.get("robots")
+    if not source.is_file() or not isinstance(robots, list):
+        return
+    for robot in robots:
+        urdf = robot.get("urdf") if isinstance(robot, dict) else None
+        if not isinstance(urdf, str) or ":" in urdf.split("/")[0] or Path(urdf).is_absolute():
+            continue
+        robot["urdf"] = str(source.resolve().parent / urdf)
 
 
 def _check_counts(raw: Mapping[str, Any], label: str) -> None:
