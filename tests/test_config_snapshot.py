@@ -15,6 +15,7 @@ from typing import Any
 
 import pytest
 
+from comanip.errors import ConfigError
 from comanip.scenario import (
     builtin_scenarios,
     controller_names,
@@ -32,7 +33,13 @@ def _resolved(name: str) -> dict[str, Any]:
     sc = load_scenario(name)
     others = {}
     for controller in controller_names():
-        switched, dropped = with_controller(sc, controller)
+        try:
+            switched, dropped = with_controller(sc, controller)
+        except ConfigError as exc:
+            # A controller whose defaults do not fit the scenario (e.g. 4-DoF gains on a 6-DoF
+            # task) is refused; the refusal is pinned too.
+            others[controller] = {"refused": str(exc)}
+            continue
         others[controller] = {
             "controller": scenario_to_dict(switched)["controller"],
             "dropped": dropped,

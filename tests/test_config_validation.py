@@ -253,6 +253,7 @@ def test_json_schema_describes_sections_unions_and_ranges() -> None:
     assert set(traj["discriminator"]["mapping"]) == {
         "quintic_sinusoid",
         "piecewise_quintic",
+        "pose_waypoints",
         "hold",
     }
     assert defs["PaperOptions"]["additionalProperties"] is False
