@@ -34,7 +34,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from comanip.results import AXES, SimResult, default_file_mode
+from comanip.results import AXES, AXES_6D, SimResult, default_file_mode, orientation_error
 
 __all__ = [
     "EVENT_FIGURES",
@@ -61,8 +61,24 @@ _THETA_NAMES = (
     "Iyy",
     "Izz",
 )
-_AXIS_LABELS = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "beta": "β [rad]"}
-_ERROR_LABELS = {"x": "e_x [m]", "y": "e_y [m]", "z": "e_z [m]", "beta": "e_β [rad]"}
+_AXIS_LABELS = {
+    "x": "x [m]",
+    "y": "y [m]",
+    "z": "z [m]",
+    "beta": "β [rad]",
+    "roll": "roll [rad]",
+    "pitch": "pitch [rad]",
+    "yaw": "yaw [rad]",
+}
+_ERROR_LABELS = {
+    "x": "e_x [m]",
+    "y": "e_y [m]",
+    "z": "e_z [m]",
+    "beta": "e_β [rad]",
+    "rx": "e_rx [rad]",
+    "ry": "e_ry [rad]",
+    "rz": "e_rz [rad]",
+}
 # Beyond this many samples a line is drawn through every k-th one: figures stay quick to write
 # and small, and 12 s at 1 ms has no detail that 2500 points cannot show.
 _MAX_POINTS = 2500
@@ -193,8 +209,66 @@ def _draw_robots(ax: Any, result: SimResult) -> None:
     axis_limits(ax, lo, hi)
 
 
+def _is_6d(result: SimResult) -> bool:
+    return result.X_o.ndim == 2 and result.X_o.shape[1] == 12
+
+
+def rpy_of(X: FloatArray) -> FloatArray:
+    """Roll, pitch, yaw (R = Rz(yaw) Ry(pitch) Rx(roll)) of 12-number poses, shape (n, 3)."""
+    R = np.asarray(X, dtype=float)[:, 3:].reshape(-1, 3, 3)
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    pitch = -np.arcsin(np.clip(R[:, 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def _fig_tracking_6d(result: SimResult) -> Figure:
+    """x, y, z and roll, pitch, yaw of the 6-DoF task, desired vs actual."""
+    fig = Figure(figsize=(11.0, 6.5), layout="constrained")
+    axes = fig.subplots(2, 3, sharex=True)
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    Xd, Xo = result.X_d[k], result.X_o[k]
+    desired = np.column_stack([Xd[:, :3], rpy_of(Xd)])
+    actual = np.column_stack([Xo[:, :3], rpy_of(Xo)])
+    for j, (ax, name) in enumerate(
+        zip(axes.flat, ("x", "y", "z", "roll", "pitch", "yaw"), strict=True)
+    ):
+        ax.plot(t, desired[:, j], "k--", lw=1.2, label="desired")
+        ax.plot(t, actual[:, j], "C3-", lw=1.0, label="actual")
+        _mark_events(ax, result)
+        ax.set_ylabel(_AXIS_LABELS[name])
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize="small", loc="upper left")
+    fig.suptitle(_title(result, "Tracking in Cartesian space (6-DoF)"))
+    return fig
+
+
+def _fig_errors_6d(result: SimResult) -> Figure:
+    """e_x, e_y, e_z and the rotation-vector error e_rx, e_ry, e_rz (world axes)."""
+    fig = Figure(figsize=(11.0, 6.5), layout="constrained")
+    axes = fig.subplots(2, 3, sharex=True)
+    k = _stride(result.n_samples)
+    t = result.t[k]
+    for j, (ax, name) in enumerate(zip(axes.flat, AXES_6D, strict=True)):
+        ax.plot(t, result.error[k, j], "C0-", lw=1.0)
+        ax.axhline(0.0, color="k", lw=0.5)
+        _mark_events(ax, result)
+        ax.set_ylabel(_ERROR_LABELS[name])
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(_title(result, "Tracking errors (rotation vector of R_d R_oᵀ)"))
+    return fig
+
+
 def fig_tracking(result: SimResult) -> Figure:
-    """Paper Fig. 4: x, y, z, β desired vs actual."""
+    """Paper Fig. 4: x, y, z, β desired vs actual (6-DoF task: x, y, z, roll, pitch, yaw)."""
+    if _is_6d(result):
+        return _fig_tracking_6d(result)
     fig = Figure(figsize=(9.0, 6.5), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     k = _stride(result.n_samples)
@@ -215,7 +289,10 @@ def fig_tracking(result: SimResult) -> Figure:
 
 
 def fig_errors(result: SimResult) -> Figure:
-    """Paper Fig. 5: tracking errors e = X_d - X_o, one panel and linear scale per axis."""
+    """Paper Fig. 5: tracking errors e = X_d - X_o, one panel and linear scale per axis (6-DoF
+    task: position and rotation-vector error)."""
+    if _is_6d(result):
+        return _fig_errors_6d(result)
     fig = Figure(figsize=(9.0, 6.5), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     k = _stride(result.n_samples)
@@ -242,11 +319,20 @@ def fig_errors_log(result: SimResult) -> Figure:
     k = _stride(result.n_samples)
     t = result.t[k]
     e = result.error[k]
-    for j, name in enumerate(AXES[: e.shape[1]]):
+    names = AXES_6D if _is_6d(result) else AXES
+    for j, name in enumerate(names[: e.shape[1]]):
         ax.semilogy(t, np.maximum(np.abs(e[:, j]), _TINY), lw=0.9, label=f"|{_ERROR_LABELS[name]}|")
     ax.semilogy(
         t, np.maximum(np.linalg.norm(e[:, :3], axis=1), _TINY), "k-", lw=1.2, label="|e_pos| [m]"
     )
+    if _is_6d(result):
+        ax.semilogy(
+            t,
+            np.maximum(orientation_error(e), _TINY),
+            "k--",
+            lw=1.2,
+            label="angle of R_dᵀR [rad]",
+        )
     _mark_events(ax, result, label=True)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|error| [m] or [rad]")
@@ -398,7 +484,8 @@ def fig_grasp_residual(result: SimResult) -> Figure:
                 color=f"C{i}",
                 lw=0.7,
                 ls="--",
-                label=f"{_robot_label(result, i)} |yaw| [rad]",
+                label=f"{_robot_label(result, i)} |{'rotation' if res.shape[2] > 4 else 'yaw'}|"
+                " [rad]",
             )
     _log_limits(ax, res)
     _mark_events(ax, result)
@@ -567,21 +654,27 @@ def fig_comparison(results: Mapping[str, SimResult]) -> Figure:
     """|e| per axis and of the position for several runs (one colour per label), log scale."""
     fig = Figure(figsize=(10.0, 8.0), layout="constrained")
     axes = fig.subplots(3, 2, sharex=True).ravel()
-    panels = [*AXES, "position"]
+    six = any(_is_6d(r) for r in results.values() if r.n_samples)
+    # 6-DoF runs: x, y, z, the position norm and the orientation angle (angle of R_dᵀ R).
+    panels = ["x", "y", "z", "position", "angle"] if six else [*AXES, "position"]
     for c, (label, res) in enumerate(results.items()):
         if res.n_samples == 0:
             continue
         k = _stride(res.n_samples)
         t = res.t[k]
         e = res.error[k]
-        series = [np.abs(e[:, j]) for j in range(min(4, e.shape[1]))]
-        series.append(np.linalg.norm(e[:, :3], axis=1))
+        if six:
+            series = [np.abs(e[:, j]) for j in range(3)]
+            series += [np.linalg.norm(e[:, :3], axis=1), orientation_error(e)]
+        else:
+            series = [np.abs(e[:, j]) for j in range(min(4, e.shape[1]))]
+            series.append(np.linalg.norm(e[:, :3], axis=1))
         status = "" if res.success else " (failed)"
         for ax, s in zip(axes, series, strict=False):
             ax.semilogy(t, np.maximum(s, _TINY), color=f"C{c}", lw=0.9, label=label + status)
     first_run = next((r for r in results.values() if r.n_samples), None)
     for ax, name in zip(axes, panels, strict=False):
-        unit = "[rad]" if name == "beta" else "[m]"
+        unit = "[rad]" if name in ("beta", "angle") else "[m]"
         ax.set_ylabel(f"|e_{'β' if name == 'beta' else name}| {unit}")
         ax.grid(True, which="both", alpha=0.3)
         lines = [ln.get_ydata() for ln in ax.get_lines()]

@@ -24,7 +24,9 @@ metrics.json (a contract other tools read; more keys may be added, none removed)
     {"status": str (comanip.status.RunStatus value), "success": bool, "message": str,
      "wall_time_s": float,
      "error": {AXIS: {"rms", "max_abs", "final_abs", "rms_last_2s"}},
-        AXIS in x, y, z, beta and position (the Euclidean norm of the x, y, z error)
+        AXIS in x, y, z, beta and position (the Euclidean norm of the x, y, z error); for the
+        6-DoF task x, y, z, rx, ry, rz (the world-aligned rotation vector of R_d R_oᵀ), position
+        and orientation (the angle of R_dᵀ R_o, rad)
      "peak_abs_torque": [[τ_R, τ_L, τ_1, ...] per robot],
      "peak_internal_wrench_norm": float,     max over t of |internal part of all grasp wrenches|
                                              (f − W⁺ W f, Moore-Penrose W⁺: docs/own_simulator.md)
@@ -94,6 +96,7 @@ from comanip.errors import ConfigError, ResultError
 
 __all__ = [
     "AXES",
+    "AXES_6D",
     "FILES",
     "SimResult",
     "axis_metrics",
@@ -103,6 +106,7 @@ __all__ = [
     "format_event_table",
     "format_metric_table",
     "load_result",
+    "orientation_error",
     "safe_folder_name",
     "save_result",
     "tracking_error",
@@ -113,6 +117,9 @@ FloatArray = NDArray[np.float64]
 
 AXES = ("x", "y", "z", "beta")
 """Pose axes of the 4-DoF task, in order."""
+
+AXES_6D = ("x", "y", "z", "rx", "ry", "rz")
+"""Error axes of the 6-DoF task: position and the world-aligned rotation vector of R_d R_oᵀ."""
 
 FILES = ("result.npz", "meta.json", "metrics.json", "timeseries.csv")
 """Files of a saved result directory."""
@@ -164,6 +171,14 @@ def tracking_error(X_d: FloatArray, X_o: FloatArray, task_dim: int = 4) -> Float
     angle = np.arctan2(s, c)
     scale = np.where(s > 1e-12, angle / np.maximum(2.0 * s, 1e-300), 0.5)
     return np.concatenate([X_d[..., :3] - X_o[..., :3], w * scale[..., None]], axis=-1)
+
+
+def orientation_error(error: FloatArray) -> FloatArray:
+    """The orientation error angle of 6-DoF tracking errors: ``|(rx, ry, rz)|``, the angle of
+    ``R_dᵀ R_o`` (equal to that of ``R_d R_oᵀ``, whose rotation vector :func:`tracking_error`
+    gives), in [0, π] rad."""
+    e = np.asarray(error, dtype=float)
+    return np.asarray(np.linalg.norm(e[..., 3:6], axis=-1), dtype=float)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -324,11 +339,14 @@ def _last_finite_row(a: FloatArray) -> FloatArray | None:
 def compute_metrics(result: SimResult) -> dict[str, Any]:
     """The metric dict of the module docstring for ``result``."""
     t, e = result.t, result.error
-    axes = AXES if result.task_dim == 4 else ("x", "y", "z", "rx", "ry", "rz")
+    axes = AXES if result.task_dim == 4 else AXES_6D
     error: dict[str, Any] = {
         ax: axis_metrics(t, e[:, j], 2.0) for j, ax in enumerate(axes) if j < e.shape[1]
     }
     error["position"] = axis_metrics(t, np.linalg.norm(e[:, :3], axis=1), 2.0)
+    if result.task_dim == 6 and e.shape[1] >= 6:
+        # The angle of R_dᵀ R_o: the norm of the rotation-vector error (rx, ry, rz above).
+        error["orientation"] = axis_metrics(t, orientation_error(e), 2.0)
     peak_tau = [
         [_finite_or_none(_max_abs(tau[:, j])) for j in range(tau.shape[1])] for tau in result.tau
     ]
@@ -590,10 +608,53 @@ def _fmt(x: float | None, spec: str = ".3e") -> str:
     return "-" if x is None else format(x, spec)
 
 
+def _format_6d_rows(
+    rows: Sequence[tuple[str, Mapping[str, Any]]],
+) -> tuple[tuple[str, ...], list[tuple[str, ...]]]:
+    """Header and rows of the 6-DoF table: position and orientation error side by side."""
+    header: tuple[str, ...] = (
+        "controller",
+        "rms pos [m]",
+        "rms pos last 2s",
+        "max pos [m]",
+        "rms ang [rad]",
+        "rms ang last 2s",
+        "max ang [rad]",
+        "peak |τ| [N·m]",
+        "wall [s]",
+        "status",
+    )
+    body: list[tuple[str, ...]] = []
+    for label, m in rows:
+        err = m.get("error", {})
+        pos, ang = err.get("position", {}), err.get("orientation", {})
+        peaks = [v for robot in m.get("peak_abs_torque", []) for v in robot if v is not None]
+        body.append(
+            (
+                label,
+                _fmt(pos.get("rms")),
+                _fmt(pos.get("rms_last_2s")),
+                _fmt(pos.get("max_abs")),
+                _fmt(ang.get("rms")),
+                _fmt(ang.get("rms_last_2s")),
+                _fmt(ang.get("max_abs")),
+                _fmt(max(peaks) if peaks else None, ".4g"),
+                _fmt(m.get("wall_time_s"), ".2f"),
+                "ok" if m.get("success") else "FAILED",
+            )
+        )
+    return header, body
+
+
 def format_metric_table(rows: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
     """A plain-text table, one row per (label, metrics dict): RMS error per axis and of the
     position, the position RMS over the final 2 s, max position error, peak |τ| over every
-    actuator, wall time and outcome."""
+    actuator, wall time and outcome. Rows of 6-DoF runs (an ``orientation`` error entry) get
+    the position and orientation errors (RMS, RMS over the final 2 s, max) instead of the
+    per-axis columns."""
+    if rows and all("orientation" in m.get("error", {}) for _, m in rows):
+        header6, body6 = _format_6d_rows(rows)
+        return _layout(header6, body6)
     header = (
         "controller",
         "rms x [m]",
@@ -626,6 +687,11 @@ def format_metric_table(rows: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
                 "ok" if m.get("success") else "FAILED",
             )
         )
+    return _layout(header, body)
+
+
+def _layout(header: tuple[str, ...], body: Sequence[tuple[str, ...]]) -> str:
+    """Columns padded to their widest cell, the first left-aligned, a rule under the header."""
     widths = [max(len(r[j]) for r in (header, *body)) for j in range(len(header))]
     lines = [
         "  ".join(
