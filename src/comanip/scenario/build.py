@@ -85,7 +85,7 @@ MAX_ROBOTS = 64
 built (building and assembling thousands would take many seconds)."""
 
 MAX_JOINTS = 32
-"""Most arm joints of an explicitly described robot."""
+"""Most arm joints of an explicitly described robot (or of a chain read from a URDF)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -109,7 +109,15 @@ def _inertia(mass: float, com: tuple[float, ...], inertia: Any, path: str) -> Ri
 def _explicit_robot(name: str, d: DescriptionSpec, path: str) -> MobileManipulator:
     platform = _platform(d.platform, f"{path}.platform")
     joints = tuple(
-        Joint(j.name, JointType(j.kind), np.array(j.axis), _transform(j.origin), j.torque_limit)
+        Joint(
+            j.name,
+            JointType(j.kind),
+            np.array(j.axis),
+            _transform(j.origin),
+            j.torque_limit,
+            j.lower,
+            j.upper,
+        )
         for j in d.joints
     )
     links = tuple(
@@ -148,6 +156,11 @@ def _urdf_robot(name: str, spec: RobotSpec, path: str) -> MobileManipulator:
             mount = _transform(spec.mount) if spec.mount is not None else Transform()
     except ConfigError as exc:
         raise ConfigError(f"{path}.urdf: {exc}") from None
+    if arm.arm.n_joints > MAX_JOINTS:
+        raise ConfigError(
+            f"{path}.urdf: the chain {spec.base_link!r} to {spec.tip_link!r} has "
+            f"{arm.arm.n_joints} joints; at most {MAX_JOINTS} are allowed"
+        )
     return MobileManipulator(name, platform, arm.arm, mount)
 
 

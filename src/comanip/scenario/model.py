@@ -264,12 +264,24 @@ class JointSpec(Section):
         Real(gt=0.0, le=TORQUE_MAX),
         _doc("actuator saturation, N·m or N, up to 1e9 (default: none)"),
     ] = None
+    lower: Annotated[
+        float | None,
+        _ANGLE,
+        _doc("lower position limit, rad or m (default: none); start poses keep inside"),
+    ] = None
+    upper: Annotated[
+        float | None,
+        _ANGLE,
+        _doc("upper position limit, rad or m (default: none); start poses keep inside"),
+    ] = None
 
     @model_validator(mode="after")
     def _axis_is_unit(self) -> JointSpec:
         norm = math.sqrt(sum(a * a for a in self.axis))
         if abs(norm - 1.0) > 1e-9:
             raise refuse("axis", f"expected a unit vector, got |axis| = {norm:.9g}")
+        if self.lower is not None and self.upper is not None and not self.lower <= self.upper:
+            raise refuse("upper", f"expected upper >= lower ({self.lower:g}), got {self.upper:g}")
         return self
 
 
