@@ -516,8 +516,10 @@ def test_builtin_assembles_along_its_trajectory_well_conditioned(name: str) -> N
 def test_builtin_validates(name: str) -> None:
     out, err = io.StringIO(), io.StringIO()
     code = main(["validate", name], stdout=out, stderr=err)
-    if code == 2 and "the 6-DoF payload is not available" in err.getvalue():
-        pytest.xfail("the 6-D plant (branch sixplant) is not merged: validation stops there")
+    message = err.getvalue()
+    if code == 2 and "task_dim" in message and ("4-DoF" in message or "6-DoF" in message):
+        # The refusal of a plant or controller that implements only the 4-DoF task.
+        pytest.xfail("the 6-D plant and controllers (sixplant, sixctrl) are not merged")
     assert code == 0, err.getvalue()
 
 

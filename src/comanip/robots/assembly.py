@@ -211,7 +211,8 @@ def default_posture(robot: MobileManipulator) -> FloatArray:
     """The arm configuration inverse kinematics starts from when none is given: the middle of
     each joint's limits, 0 where a joint is unlimited (clipped into a one-sided limit)."""
     lower, upper = robot.position_limits()
-    mid = np.where(np.isfinite(lower) & np.isfinite(upper), 0.5 * (lower + upper), 0.0)
+    both = np.isfinite(lower) & np.isfinite(upper)
+    mid = np.where(both, 0.5 * (np.where(both, lower, 0.0) + np.where(both, upper, 0.0)), 0.0)
     return np.asarray(np.clip(mid, lower, upper), dtype=float)
 
 
