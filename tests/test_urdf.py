@@ -245,6 +245,78 @@ def test_tiago_platform_values_agree_with_the_xml() -> None:
     assert total == pytest.approx(sum(masses.values()), rel=1e-12)
 
 
+def _xyz_rpy(el: ET.Element | None) -> tuple[np.ndarray, np.ndarray]:
+    """(R, p) of an <origin> element (absent: identity)."""
+    if el is None:
+        return np.eye(3), np.zeros(3)
+    p = np.array([float(v) for v in el.get("xyz", "0 0 0").split()])
+    return rpy_matrix([float(v) for v in el.get("rpy", "0 0 0").split()]), p
+
+
+def test_tiago_platform_inertia_agrees_with_an_xml_composition() -> None:
+    """Mass centre and inertia of the platform in P, composed link by link from the XML:
+    each non-arm link's pose in base_link from the joint origins (every joint at 0), its
+    <inertial> moved there, summed about the common mass centre."""
+    source = "example-robot-data:tiago"
+    arm = arm_from_urdf(source, "base_link", "arm_tool_link")
+    base = platform_from_urdf(source, "base_link", arm.joint_names)
+    root = _xml(source)
+    arm_links = _subtree_links(root, "torso_lift_joint")
+    parent_joint = {}
+    for j in root.findall("joint"):
+        child = j.find("child")
+        assert child is not None
+        parent_joint[str(child.get("link"))] = j
+
+    def pose_in_root(link: str) -> tuple[np.ndarray, np.ndarray]:
+        R, p = np.eye(3), np.zeros(3)
+        while link in parent_joint:
+            j = parent_joint[link]
+            Rj, pj = _xyz_rpy(j.find("origin"))
+            R, p = Rj @ R, Rj @ p + pj
+            parent = j.find("parent")
+            assert parent is not None
+            link = str(parent.get("link"))
+        return R, p
+
+    # Every link that is not the arm's -- also those fixed to base_footprint, above base_link
+    # (the cover, the laser) -- expressed in base_link's frame.
+    Rb, pb = pose_in_root("base_link")
+    bodies = []
+    for link in root.findall("link"):
+        name = str(link.get("name"))
+        inertial = link.find("inertial")
+        if name in arm_links or inertial is None:
+            continue
+        mass_el, inertia_el = inertial.find("mass"), inertial.find("inertia")
+        assert mass_el is not None and inertia_el is not None
+        m = float(mass_el.get("value", 0.0))
+        g = {k: float(inertia_el.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        Ic = np.array(
+            [
+                [g["ixx"], g["ixy"], g["ixz"]],
+                [g["ixy"], g["iyy"], g["iyz"]],
+                [g["ixz"], g["iyz"], g["izz"]],
+            ]
+        )
+        Ri, ci = _xyz_rpy(inertial.find("origin"))
+        Rr, pr = pose_in_root(name)
+        R, p = Rb.T @ Rr, Rb.T @ (pr - pb)
+        bodies.append((m, p + R @ ci, R @ Ri @ Ic @ Ri.T @ R.T))
+    M = sum(b[0] for b in bodies)
+    com = sum(b[0] * b[1] for b in bodies) / M
+    inertia = sum(
+        b[2] + b[0] * ((b[1] - com) @ (b[1] - com) * np.eye(3) - np.outer(b[1] - com, b[1] - com))
+        for b in bodies
+    )
+    # P is base_link moved to the axle midpoint (the origin of base_link for TIAGo).
+    axle = -base.mount.p
+    got = base.platform.inertia
+    assert got.mass == pytest.approx(M, rel=1e-12)
+    np.testing.assert_allclose(got.com, com - axle, atol=1e-12)
+    np.testing.assert_allclose(got.inertia, inertia, atol=1e-10)
+
+
 def test_packaged_names_resolve_to_existing_files() -> None:
     for name in KNOWN_ROBOTS:
         assert resolve_urdf(f"example-robot-data:{name}").is_file(), name

@@ -27,7 +27,8 @@ a safe folder name) is replaced as a whole by a new run; an existing directory t
 anything but a comanip result is refused.
 
 Only the standard library is imported at start-up; ``--help``, ``list`` and ``validate`` never
-load Pinocchio or matplotlib.
+load Pinocchio or matplotlib (except ``validate`` of a scenario with a URDF robot, whose file is
+read by Pinocchio's parser).
 """
 
 from __future__ import annotations
