@@ -459,12 +459,8 @@ def _check_plant_options(
     sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload
 ) -> None:
     """The plant's own option checks, made here without building it (no Pinocchio), so that
-    ``comanip validate`` refuses what the plant would."""
-    if payload.task_dim != 4:
-        raise ConfigError(
-            f"payload.task_dim: {payload.task_dim}: the plant implements only the 4-DoF task "
-            "(x, y, z, yaw); the 6-DoF payload is not available"
-        )
+    ``comanip validate`` refuses what the plant would. (The task dimension is the plant's own
+    check: a plant without the 6-DoF payload refuses it when built, see :func:`build_plant`.)"""
     if len(robots) != payload.n_grasps:
         raise ConfigError(
             f"plant: robots: {len(robots)} given but the payload has {payload.n_grasps} grasps; "
