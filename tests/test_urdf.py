@@ -380,7 +380,11 @@ def test_bad_urdf_input_exits_2_with_one_line(
     lines = proc.stderr.splitlines()
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and lines[0].startswith("comanip: error: "), proc.stderr
-    assert "robots[0].urdf" in lines[0] and needle in lines[0], lines[0]
+    key = "robots[0].base_link" if "base_lnk" in needle else "robots[0].tip_link"
+    if "unknown link" not in needle:
+        key = "robots[0].urdf"
+    assert lines[0].startswith(f"comanip: error: {path}: {key}: "), lines[0]
+    assert needle in lines[0], lines[0]
 
 
 def test_type_words_name_the_joint_in_process() -> None:

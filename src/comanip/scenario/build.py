@@ -155,7 +155,12 @@ def _urdf_robot(name: str, spec: RobotSpec, path: str) -> MobileManipulator:
                 platform = PRESETS["li_ge_wang_2008"]("platform").platform
             mount = _transform(spec.mount) if spec.mount is not None else Transform()
     except ConfigError as exc:
-        raise ConfigError(f"{path}.urdf: {exc}") from None
+        text = str(exc)
+        # A bad link name is the fault of that key; anything else of the file's.
+        key = "" if text.startswith(("base_link:", "tip_link:")) else "urdf: "
+        if key:
+            text = text.removeprefix("urdf: ")
+        raise ConfigError(f"{path}.{key}{text}") from None
     if arm.arm.n_joints > MAX_JOINTS:
         raise ConfigError(
             f"{path}.urdf: the chain {spec.base_link!r} to {spec.tip_link!r} has "
