@@ -111,10 +111,16 @@ def test_initial_state_rejects_a_misplaced_grasp_and_bad_shapes():
         plant.initial_state(Q_REF, [1.0, np.nan, 1.0, 0.0])
 
 
-def test_rejects_6dof_payload_and_wrong_robot_count():
+def test_6dof_payload_dispatch_and_wrong_robot_count():
+    from comanip.plant import SixDofPlant
+
     p6 = Payload(RigidBodyInertia(1.0), brahmi2013_payload().grasps, task_dim=6)
+    # Plant(...) builds the 6-DoF plant for a 6-D payload (tests/test_plant_sixdof.py) ...
+    assert type(Plant(reference_robots(), p6)) is SixDofPlant
+    assert type(reference_plant()) is Plant
+    # ... and each class refuses the other's task.
     with pytest.raises(ModelError, match="task_dim"):
-        Plant(reference_robots(), p6)
+        SixDofPlant(reference_robots(), brahmi2013_payload())
     with pytest.raises(ConfigError, match="grasps"):
         Plant(reference_robots()[:1], brahmi2013_payload())
     with pytest.raises(ConfigError, match="baumgarte"):

@@ -125,6 +125,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -261,7 +262,7 @@ def _pin_inertia(inertia: RigidBodyInertia) -> pin.Inertia:
 class _RobotModel:
     """One robot's Pinocchio model, its reusable data and the constant maps S, Bᵀ."""
 
-    def __init__(self, robot: MobileManipulator, gravity: float) -> None:
+    def __init__(self, robot: MobileManipulator, gravity: float, task_dim: int = 4) -> None:
         model = pin.Model()
         model.name = robot.name
         root = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "platform")
@@ -284,16 +285,21 @@ class _RobotModel:
         # ζ → Pinocchio v: v = S ζ; S picks columns (v_x, ω_z, q̇_arm) = v indices 0, 2, 3, ...
         self.idx = np.array([0, *range(2, model.nv)])
         self.ix = np.ix_(self.idx, self.idx)
-        self.task_cols = np.ix_(_TASK_ROWS, self.idx)
+        # Task rows of the 6-D (linear-first) world-aligned frame quantities: (x, y, z, ω_z) for
+        # the 4-DoF task, all six for the 6-DoF one; the pose buffer holds (p, yaw) or (p, R).
+        self.task_dim = task_dim
+        self.task_rows = _TASK_ROWS if task_dim == 4 else np.arange(6)
+        self.task_cols = np.ix_(self.task_rows, self.idx)
         self.Bt = robot.input_matrix()
         self._q = np.zeros(model.nq)
         self._v = np.zeros(model.nv)
         # Views into the plant's stacked buffers, set by bind().
         self._M_out = np.zeros((self.n, self.n))
         self._b_out = np.zeros(self.n)
-        self._J_out = np.zeros((_K, self.n))
-        self._a_out = np.zeros(_K)
-        self._pose_out = np.zeros(_K)
+        k = len(self.task_rows)
+        self._J_out = np.zeros((k, self.n))
+        self._a_out = np.zeros(k)
+        self._pose_out = np.zeros(4 if task_dim == 4 else 12)
 
     def bind(
         self, M: FloatArray, b: FloatArray, J: FloatArray, a: FloatArray, pose: FloatArray
@@ -325,11 +331,14 @@ class _RobotModel:
         # computeAllTerms leaves data.a at the zero-acceleration value, so this is J̇ Sζ.
         self._a_out[...] = pin.getFrameClassicalAcceleration(
             model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED
-        ).vector[_TASK_ROWS]
+        ).vector[self.task_rows]
         oMf = data.oMf[self.frame_id]  # updated by getFrameJacobian
         pose = self._pose_out
         pose[:3] = oMf.translation
-        pose[3] = _yaw(oMf.rotation)
+        if self.task_dim == 4:
+            pose[3] = _yaw(oMf.rotation)
+        else:
+            pose[3:] = oMf.rotation.ravel()
 
     def set_state(self, q: FloatArray, zeta: FloatArray | None) -> None:
         """Fill the Pinocchio q (and v) buffers from the plant's (q, ζ)."""
@@ -396,6 +405,18 @@ class Plant:
         If the number of robots differs from the number of grasps or an option is out of range.
     """
 
+    def __new__(
+        cls,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        **options: Any,
+    ) -> Plant:
+        """``Plant(robots, payload)`` with ``payload.task_dim == 6`` builds a
+        :class:`SixDofPlant` (same interface, 6-D object and rigid grasps)."""
+        if cls is Plant and getattr(payload, "task_dim", 4) == 6:
+            return super().__new__(SixDofPlant)
+        return super().__new__(cls)
+
     def __init__(
         self,
         robots: Sequence[MobileManipulator],
@@ -405,12 +426,41 @@ class Plant:
         baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE,
         singularity_tolerance: float = DEFAULT_SINGULARITY_TOLERANCE,
     ) -> None:
-        robots = tuple(robots)
         if payload.task_dim != 4:
             raise ModelError(
-                f"payload.task_dim = {payload.task_dim}: the plant implements only the 4-DoF "
-                "task (x, y, z, yaw); the 6-DoF payload is not available"
+                f"payload.task_dim = {payload.task_dim}: this plant class implements the 4-DoF "
+                "task (x, y, z, yaw); build Plant(...) or SixDofPlant for task_dim 6"
             )
+        self._common_init(robots, payload, gravity, baumgarte, singularity_tolerance)
+        self._models = tuple(_RobotModel(r, self.gravity) for r in self.robots)
+        # Object side (4-DoF): diagonal mass matrix, bias, grasp points and yaw offsets in O.
+        m = payload.inertia.mass
+        self._M_o = np.array([m, m, m, payload.inertia.inertia[2, 2]])
+        self._b_o = np.array([0.0, 0.0, m * self.gravity, 0.0])
+        self._M_o_inv = 1.0 / self._M_o
+        self._p_grasp = np.array([g.position for g in payload.grasps])
+        self._yaw_grasp = np.array([g.yaw for g in payload.grasps])
+        # Layout of the flat state y = [q_1, ζ_1, ..., q_N, ζ_N, X_o, V_o].
+        offsets = []
+        o = 0
+        for rm in self._models:
+            offsets.append(o)
+            o += rm.nq + rm.n
+        self._offsets = tuple(offsets)
+        self._o_payload = o
+        self._size = o + 2 * _K
+        self._alloc_buffers()
+
+    def _common_init(
+        self,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        gravity: float,
+        baumgarte: tuple[float, float],
+        singularity_tolerance: float,
+    ) -> None:
+        """Checks and attributes shared by the 4-DoF and the 6-DoF plant."""
+        robots = tuple(robots)
         if len(robots) != payload.n_grasps:
             raise ConfigError(
                 f"robots: {len(robots)} given but the payload has {payload.n_grasps} grasps; "
@@ -433,24 +483,9 @@ class Plant:
         self.gravity = float(gravity)
         self.baumgarte = (alpha, beta)
         self.singularity_tolerance = float(singularity_tolerance)
-        self._models = tuple(_RobotModel(r, self.gravity) for r in robots)
-        # Object side (4-DoF): diagonal mass matrix, bias, grasp points and yaw offsets in O.
-        m = payload.inertia.mass
-        self._M_o = np.array([m, m, m, payload.inertia.inertia[2, 2]])
-        self._b_o = np.array([0.0, 0.0, m * self.gravity, 0.0])
-        self._M_o_inv = 1.0 / self._M_o
-        self._p_grasp = np.array([g.position for g in payload.grasps])
-        self._yaw_grasp = np.array([g.yaw for g in payload.grasps])
-        # Layout of the flat state y = [q_1, ζ_1, ..., q_N, ζ_N, X_o, V_o].
-        offsets = []
-        o = 0
-        for rm in self._models:
-            offsets.append(o)
-            o += rm.nq + rm.n
-        self._offsets = tuple(offsets)
-        self._o_payload = o
-        self._size = o + 2 * _K
-        self._alloc_buffers()
+        # Lengths of the object's pose and velocity in the flat state (4, 4) or (12, 6).
+        self._pose_len = payload.pose_size
+        self._vel_len = payload.task_dim
 
     def _alloc_buffers(self) -> None:
         """Stacked per-robot buffers (padded to the largest n_dof) and the index maps between
@@ -717,8 +752,8 @@ class Plant:
             y[o : o + rm.nq] = qi
             y[o + rm.nq : o + rm.nq + rm.n] = zi
         p = self._o_payload
-        y[p : p + _K] = X_o
-        y[p + _K :] = V_o
+        y[p : p + self._pose_len] = X_o
+        y[p + self._pose_len :] = V_o
         return self._unpack(t, y, attached)
 
     def _unpack(self, t: float, y: FloatArray, attached: tuple[bool, ...]) -> PlantState:
@@ -730,7 +765,8 @@ class Plant:
             qs.append(y[o : o + rm.nq])
             zs.append(y[o + rm.nq : o + rm.nq + rm.n])
         p = self._o_payload
-        return PlantState(t, tuple(qs), tuple(zs), y[p : p + _K], y[p + _K :], attached)
+        px = self._pose_len
+        return PlantState(t, tuple(qs), tuple(zs), y[p : p + px], y[p + px :], attached)
 
     def _pack(self, state: PlantState) -> FloatArray:
         N = self.n_robots
@@ -750,13 +786,14 @@ class Plant:
             y[o : o + rm.nq] = qi
             y[o + rm.nq : o + rm.nq + rm.n] = zi
         p = self._o_payload
-        if np.shape(state.X_o) != (_K,) or np.shape(state.V_o) != (_K,):
+        px, pv = self._pose_len, self._vel_len
+        if np.shape(state.X_o) != (px,) or np.shape(state.V_o) != (pv,):
             raise DimensionError(
-                f"state.X_o and state.V_o must have shape ({_K},), got "
+                f"state.X_o and state.V_o must have shapes ({px},) and ({pv},), got "
                 f"{np.shape(state.X_o)}, {np.shape(state.V_o)}"
             )
-        y[p : p + _K] = state.X_o
-        y[p + _K :] = state.V_o
+        y[p : p + px] = state.X_o
+        y[p + px :] = state.V_o
         return y
 
     def _inputs(self, tau: Sequence[ArrayLike]) -> FloatArray:
@@ -1157,3 +1194,543 @@ class Plant:
             V_o=np.array(state.V_o, dtype=float),
             grasp_wrenches=wrenches,
         )
+
+
+# ---------------------------------------------------------------------- the 6-DoF payload
+def _so3_exp(sigma: FloatArray) -> FloatArray:
+    """``exp(S(σ))``: the rotation by |σ| about σ/|σ| (Rodrigues, series below 1e-4 rad)."""
+    th2 = float(sigma @ sigma)
+    S = _skew3(sigma)
+    if th2 < 1e-8:
+        a = 1.0 - th2 / 6.0 + th2 * th2 / 120.0
+        b = 0.5 - th2 / 24.0 + th2 * th2 / 720.0
+    else:
+        th = math.sqrt(th2)
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / th2
+    return np.asarray(np.eye(3) + a * S + b * (S @ S))
+
+
+def _so3_log(R: FloatArray) -> FloatArray:
+    """Rotation vector φ with ``exp(S(φ)) = R`` (|φ| ≤ π), accurate near the identity."""
+    cos_th = min(1.0, max(-1.0, 0.5 * (float(np.trace(R)) - 1.0)))
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    sin_th = 0.5 * float(np.linalg.norm(w))
+    th = math.atan2(sin_th, cos_th)
+    if th < 1e-6:
+        return np.asarray(0.5 * (1.0 + th * th / 6.0) * w)
+    if th < math.pi - 1e-6:
+        return np.asarray(0.5 * th / sin_th * w)
+    # Near π: the axis from the symmetric part R + Rᵀ = 2 (cos θ I + (1 − cos θ) a aᵀ).
+    B = 0.5 * (R + R.T) - cos_th * np.eye(3)
+    k = int(np.argmax(B.diagonal()))
+    a = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+    a /= float(np.linalg.norm(a))
+    if float(a @ w) < 0.0:
+        a = -a
+    return np.asarray(th * a)
+
+
+def _so3_dexp_inv(sigma: FloatArray) -> FloatArray:
+    """Inverse of the left Jacobian of exp on SO(3): ``σ̇ = J_l(σ)⁻¹ ω`` for
+    ``R(t) = exp(S(σ(t))) R_0`` with world (spatial) angular velocity ω (``Ṙ = S(ω) R``)::
+
+        J_l(σ)⁻¹ = I − ½ S(σ) + c(θ) S(σ)²,   c = (1 − (θ/2) cot(θ/2)) / θ²,   θ = |σ|
+    """
+    th2 = float(sigma @ sigma)
+    S = _skew3(sigma)
+    if th2 < 1e-6:
+        c = 1.0 / 12.0 + th2 / 720.0 + th2 * th2 / 30240.0
+    else:
+        th = math.sqrt(th2)
+        c = (1.0 - 0.5 * th / math.tan(0.5 * th)) / th2
+    return np.asarray(np.eye(3) - 0.5 * S + c * (S @ S))
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a × b`` for 3-vectors (b may be stacked, shape (n, 3)); np.cross costs ~20× more."""
+    out = np.empty(np.shape(b))
+    out[..., 0] = a[1] * b[..., 2] - a[2] * b[..., 1]
+    out[..., 1] = a[2] * b[..., 0] - a[0] * b[..., 2]
+    out[..., 2] = a[0] * b[..., 1] - a[1] * b[..., 0]
+    return out
+
+
+def _skew3(v: FloatArray) -> FloatArray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+class SixDofPlant(Plant):
+    r"""The plant with a free 6-DoF object held by rigid grasps (``payload.task_dim == 6``,
+    DESIGN §10); ``Plant(robots, payload)`` builds it for such a payload.
+
+    Object state: ``X_o = (p, R_WO row by row)`` (12 numbers; p the mass centre, the origin of
+    O) and the world-aligned twist ``V_o = (v, ω)`` (v = ṗ, ω the world angular velocity,
+    ``Ṙ = S(ω) R``). Newton–Euler at the mass centre, world-aligned::
+
+        M_o(R) dV_o + b_o = Σ_i W_i f_i,   M_o = blockdiag(m I, R I_c Rᵀ),
+        b_o = (−m g_W, ω × (R I_c Rᵀ) ω),   W_i = [[I, 0], [S(r_i), I]],  r_i = R p_i     (5)
+
+    Robots: the full 6-row ``LOCAL_WORLD_ALIGNED`` frame Jacobian of the grasp frame,
+    ``J_i = J_frame S`` (6 × n_dof). A weld per attached grasp: the robot's grasp frame
+    ``(p_E, R_E)`` equals the object's grasp frame ``(p + R p_i, R R_G,i)`` (6 rows). Pose error
+    ``e_i = (p_E − p_G, log(R_E R_Gᵀ))`` (world-aligned rotation vector, robot minus object as
+    in the 4-DoF plant), rate ``ė_i = J_i ζ_i − W_iᵀ V_o``; Baumgarte
+    ``ë + 2α ė + β² e = 0`` with the same gains, so eq. (4) becomes::
+
+        γ_i = −J̇_i ζ_i + (ω × (ω × r_i), 0) − 2α ė_i − β² e_i                               (6)
+
+    (``d/dt log(R_E R_Gᵀ)`` equals the angular part of ė to first order in e; the linearised
+    error dynamics are the critically damped ones). The KKT system and its range-space solve
+    are those of the 4-DoF plant with k = 6 (the object block M_o is full, not diagonal).
+
+    Integration on the group (:meth:`step`): the configuration is R^{robots} × R³ × SO(3); the
+    rotation is advanced by Runge–Kutta–Munthe-Kaas (RKMK) with classical RK4 in the chart
+    ``R = exp(S(σ)) R_n`` centred at the step's start, ``σ̇ = J_l(σ)⁻¹ ω`` (exact inverse left
+    Jacobian), then ``R_{n+1} = exp(S(σ_{n+1})) R_n``. In the chart the system is a smooth ODE
+    integrated by plain RK4, so the method is 4th order; R stays on SO(3) to rounding (no
+    renormalisation). ``semi_implicit_euler`` uses ``R_{n+1} = exp(S(dt ω_{n+1})) R_n``.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        *,
+        gravity: float = 9.81,
+        baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE,
+        singularity_tolerance: float = DEFAULT_SINGULARITY_TOLERANCE,
+    ) -> None:
+        if payload.task_dim != 6:
+            raise ModelError(f"payload.task_dim = {payload.task_dim}: SixDofPlant needs task_dim 6")
+        self._common_init(robots, payload, gravity, baumgarte, singularity_tolerance)
+        self._models = tuple(_RobotModel(r, self.gravity, task_dim=6) for r in self.robots)
+        self._bufs = []
+        for rm in self._models:
+            n = rm.n
+            buf = (np.zeros((n, n)), np.zeros(n), np.zeros((6, n)), np.zeros(6), np.zeros(12))
+            rm.bind(*buf)
+            self._bufs.append(buf)
+        self._nmax = max(rm.n for rm in self._models)
+        inertia = payload.inertia
+        self._mass = float(inertia.mass)
+        self._I_c = np.array(inertia.inertia, dtype=float)
+        self._I_c_inv = np.linalg.inv(self._I_c)
+        self._p_grasp = np.array([g.position for g in payload.grasps])
+        self._R_grasp = np.array([g.rotation for g in payload.grasps])
+        offsets = []
+        o = 0
+        for rm in self._models:
+            offsets.append(o)
+            o += rm.nq + rm.n
+        self._offsets = tuple(offsets)
+        self._o_payload = o
+        self._size = o + 18
+        self._rot = slice(o + 3, o + 12)
+        self._omega = slice(o + 15, o + 18)
+        self._att_cache = {}
+
+    # ------------------------------------------------------------------ construction
+    def initial_state(
+        self,
+        q: Sequence[ArrayLike],
+        X_o: ArrayLike,
+        zeta: Sequence[ArrayLike] | None = None,
+        V_o: ArrayLike | None = None,
+        t: float = 0.0,
+        attached: Sequence[bool] | None = None,
+        *,
+        tolerance: float | None = 5e-3,
+    ) -> PlantState:
+        """A validated state (:meth:`Plant.initial_state`); ``X_o`` is ``(p, R row by row)``
+        (12,) with R a rotation matrix (to 1e-9), ``V_o`` the world-aligned twist (6,).
+
+        Raises
+        ------
+        DimensionError, ConfigError
+            On a wrong shape, a non-finite value, an R that is not a rotation, or an attached
+            grasp farther than ``tolerance`` (m for the position, rad for the rotation angle).
+        """
+        N = self.n_robots
+        if len(q) != N:
+            raise DimensionError(f"q must hold one configuration per robot ({N}), got {len(q)}")
+        qs = tuple(
+            _as_array(qi, (rm.nq,), f"q[{i}]")
+            for i, (qi, rm) in enumerate(zip(q, self._models, strict=True))
+        )
+        if zeta is None:
+            zs = tuple(np.zeros(rm.n) for rm in self._models)
+        else:
+            if len(zeta) != N:
+                raise DimensionError(f"zeta must hold one vector per robot ({N}), got {len(zeta)}")
+            zs = tuple(
+                _as_array(zi, (rm.n,), f"zeta[{i}]")
+                for i, (zi, rm) in enumerate(zip(zeta, self._models, strict=True))
+            )
+        X = _as_array(X_o, (12,), "X_o")
+        R = X[3:].reshape(3, 3)
+        orth = float(np.max(np.abs(R.T @ R - np.eye(3))))
+        if not (orth <= 1e-9 and np.linalg.det(R) > 0.0):
+            raise ConfigError(
+                "X_o[3:] must be a rotation matrix row by row (RᵀR = I to 1e-9, det R = +1), "
+                f"got max|RᵀR − I| = {orth:.3g}, det = {float(np.linalg.det(R)):.6g}"
+            )
+        V = np.zeros(6) if V_o is None else _as_array(V_o, (6,), "V_o")
+        if attached is None:
+            att = (True,) * N
+        else:
+            att = tuple(bool(a) for a in attached)
+            if len(att) != N:
+                raise DimensionError(f"attached must hold one flag per robot ({N}), got {len(att)}")
+        if not np.isfinite(t):
+            raise ConfigError(f"t must be finite, got {t}")
+        state = self._freeze(float(t), qs, zs, X, V, att)
+        if tolerance is not None:
+            res = self.grasp_residual(state)
+            for i in range(N):
+                err = max(float(np.linalg.norm(res[i, :3])), float(np.linalg.norm(res[i, 3:])))
+                if att[i] and err > tolerance:
+                    raise ConfigError(
+                        f"initial_state: grasp {i} is attached but robot {self.robots[i].name!r}"
+                        f"'s grasp frame is {err:.3g} (m or rad) from it; allowed tolerance "
+                        f"{tolerance:g} (assemble the robots on the object first)"
+                    )
+        return state
+
+    # ------------------------------------------------------------------ per-robot truth
+    def grasp_jacobian(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Grasp-frame Jacobian J_i (6, n_dof): world-aligned (v; ω) of the grasp frame per ζ."""
+        return super().grasp_jacobian(i, q_i)
+
+    def grasp_drift(self, i: int, q_i: ArrayLike, zeta_i: ArrayLike) -> FloatArray:
+        """``J̇_i ζ_i`` (6,): the grasp frame's classical acceleration and ω̇ at ζ̇ = 0."""
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        z = _as_array(zeta_i, (rm.n,), "zeta_i")
+        rm.set_state(q, z)
+        pin.forwardKinematics(rm.model, rm.data, rm._q, rm._v, np.zeros(rm.model.nv))
+        acc = pin.getFrameClassicalAcceleration(
+            rm.model, rm.data, rm.frame_id, pin.LOCAL_WORLD_ALIGNED
+        )
+        return np.array(acc.vector)
+
+    def grasp_pose(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Pose ``(x, y, z, R_WE row by row)`` (12,) of robot i's grasp frame (world)."""
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        rm.set_state(q, None)
+        pin.framesForwardKinematics(rm.model, rm.data, rm._q)
+        oMf = rm.data.oMf[rm.frame_id]
+        return np.concatenate((oMf.translation, oMf.rotation.ravel()))
+
+    def inverse_dynamics(
+        self,
+        i: int,
+        q_i: ArrayLike,
+        zeta_i: ArrayLike,
+        dzeta_i: ArrayLike,
+        f_i: ArrayLike,
+    ) -> FloatArray:
+        """Generalized forces ``u = M_r ζ̇ + b_r + J_iᵀ f_i`` with the 6-D grasp wrench f_i
+        (Pinocchio's RNEA, :meth:`Plant.inverse_dynamics`)."""
+        rm = self._robot(i)
+        q = _as_array(q_i, (rm.nq,), "q_i")
+        z = _as_array(zeta_i, (rm.n,), "zeta_i")
+        dz = _as_array(dzeta_i, (rm.n,), "dzeta_i")
+        f = _as_array(f_i, (6,), "f_i")
+        rm.set_state(q, z)
+        a = np.zeros(rm.model.nv)
+        a[rm.idx] = dz
+        tau = pin.rnea(rm.model, rm.data, rm._q, rm._v, a)
+        return np.asarray(tau[rm.idx] + self.grasp_jacobian(i, q).T @ f)
+
+    def with_payload_inertia(self, inertia: RigidBodyInertia) -> Plant:
+        """A new 6-DoF plant with the same robots and options and the object's inertia
+        replaced (a payload change)."""
+        payload = Payload(inertia, self.payload.grasps, 6)
+        return SixDofPlant(
+            self.robots,
+            payload,
+            gravity=self.gravity,
+            baumgarte=self.baumgarte,
+            singularity_tolerance=self.singularity_tolerance,
+        )
+
+    # ------------------------------------------------------------------ object
+    def _object_terms(
+        self, X: FloatArray, V: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Lever arms r_i (N, 3), grasp rotations R R_G,i (N, 3, 3), W_iᵀ V_o (N, 6), M_o⁻¹ and
+        b_o of eq. (5) at pose X and twist V."""
+        R = X[3:].reshape(3, 3)
+        r = self._p_grasp @ R.T
+        Rg = np.einsum("ij,njk->nik", R, self._R_grasp)
+        w = V[3:]
+        vel = np.empty((self.n_robots, 6))
+        vel[:, :3] = V[:3] + _cross(w, r)
+        vel[:, 3:] = w
+        M_inv = np.zeros((6, 6))
+        M_inv[:3, :3] = np.eye(3) / self._mass
+        M_inv[3:, 3:] = R @ self._I_c_inv @ R.T
+        I_w = R @ self._I_c @ R.T
+        b_o = np.zeros(6)
+        b_o[2] = self._mass * self.gravity
+        b_o[3:] = _cross(w, I_w @ w)
+        return r, Rg, vel, M_inv, b_o
+
+    @staticmethod
+    def _grasp_map(r: FloatArray) -> FloatArray:
+        """W = [W_1 … W_n] (6, 6n) for lever arms r (n, 3): ``W_i = [[I, 0], [S(r_i), I]]``."""
+        n = r.shape[0]
+        W = np.zeros((6, 6 * n))
+        for k in range(n):
+            c = 6 * k
+            W[:, c : c + 6] = np.eye(6)
+            W[3:, c : c + 3] = _skew3(r[k])
+        return W
+
+    # ------------------------------------------------------------------ dynamics
+    def _solve(
+        self, t: float, y: FloatArray, U: FloatArray, attached: tuple[bool, ...]
+    ) -> tuple[FloatArray, FloatArray]:
+        """State derivative dy and grasp wrenches F (N, 6) at the flat state y (eqs. 1, 5, 6).
+
+        The rotation slot of dy holds ``Ṙ = S(ω) R`` (row by row); :meth:`step` advances the
+        rotation on SO(3) instead of adding it.
+        """
+        N = self.n_robots
+        dy = np.empty(self._size)
+        Xs: list[FloatArray] = []
+        for i, (o, rm) in enumerate(zip(self._offsets, self._models, strict=True)):
+            rm.evaluate(y, o)
+            M, b, J, _, _ = self._bufs[i]
+            n, nq = rm.n, rm.nq
+            z = y[o + nq : o + nq + n]
+            th = float(y[o + 2])
+            dy[o] = z[0] * math.cos(th)
+            dy[o + 1] = z[0] * math.sin(th)
+            dy[o + 2 : o + nq] = z[1:]
+            rhs = np.empty((n, 7))
+            rhs[:, :6] = J.T
+            rhs[:, 6] = U[i, :n] - b
+            _, sol, info = lapack.dposv(M, rhs)
+            if info != 0:
+                raise SingularityError(
+                    f"robot {i}'s reduced mass matrix is not positive definite at t = {t:.6g} s",
+                    time=t,
+                )
+            Xs.append(sol)
+        p = self._o_payload
+        X = y[p : p + 12]
+        V = y[p + 12 :]
+        r, Rg, vel, M_inv, b_o = self._object_terms(X, V)
+        F = np.zeros((N, 6))
+        dz = [sol[:, 6].copy() for sol in Xs]
+        _, a_idx = self._attached_index(attached)
+        na = len(a_idx)
+        if na:
+            alpha2 = 2.0 * self.baumgarte[0]
+            beta_sq = self.baumgarte[1] ** 2
+            w = V[3:]
+            kk = 6 * na
+            G = np.zeros((kk, kk))
+            rhs_f = np.empty(kk)
+            for n_, i in enumerate(a_idx):
+                o, rm = self._offsets[i], self._models[i]
+                _, _, J, a, pose = self._bufs[i]
+                z = y[o + rm.nq : o + rm.nq + rm.n]
+                e = np.empty(6)
+                e[:3] = pose[:3] - (X[:3] + r[i])
+                e[3:] = _so3_log(pose[3:].reshape(3, 3) @ Rg[i].T)
+                e_dot = J @ z - vel[i]
+                gamma = -a - alpha2 * e_dot - beta_sq * e
+                gamma[:3] += _cross(w, _cross(w, r[i]))
+                sl = slice(6 * n_, 6 * n_ + 6)
+                G[sl, sl] = J @ Xs[i][:, :6]
+                rhs_f[sl] = J @ Xs[i][:, 6] - gamma
+            W = self._grasp_map(r[a_idx])
+            WtM = W.T @ M_inv
+            G += WtM @ W
+            rhs_f += WtM @ b_o
+            f = self._solve_constraint(G, rhs_f, t)
+            for n_, i in enumerate(a_idx):
+                fi = f[6 * n_ : 6 * n_ + 6]
+                dz[i] -= Xs[i][:, :6] @ fi
+                F[i] = fi
+            dV = M_inv @ (W @ f - b_o)
+        else:
+            dV = -(M_inv @ b_o)
+        for o, rm, dzi in zip(self._offsets, self._models, dz, strict=True):
+            dy[o + rm.nq : o + rm.nq + rm.n] = dzi
+        dy[p : p + 3] = V[:3]
+        dy[self._rot] = (_skew3(V[3:]) @ X[3:].reshape(3, 3)).ravel()
+        dy[p + 12 :] = dV
+        if not np.isfinite(dy).all():
+            raise SingularityError(
+                f"the constrained dynamics gave non-finite accelerations at t = {t:.6g} s", time=t
+            )
+        return dy, F
+
+    def forward_dynamics(self, state: PlantState, tau: Sequence[ArrayLike]) -> PlantAccelerations:
+        """Accelerations ζ̇_i, ``dV_o = (v̇, ω̇)`` (world-aligned) and grasp wrenches (N, 6)
+        at ``state`` under ``tau`` (:meth:`Plant.forward_dynamics`)."""
+        y = self._pack(state)
+        dy, F = self._solve(state.t, y, self._inputs(tau), state.attached)
+        dz = tuple(
+            dy[o + rm.nq : o + rm.nq + rm.n].copy()
+            for o, rm in zip(self._offsets, self._models, strict=True)
+        )
+        p = self._o_payload
+        return PlantAccelerations(dz, dy[p + 12 :].copy(), F)
+
+    def step_with_wrenches(
+        self,
+        state: PlantState,
+        tau: Sequence[ArrayLike],
+        dt: float,
+        method: str = "rk4",
+    ) -> tuple[PlantState, FloatArray]:
+        """:meth:`Plant.step_with_wrenches` with the object's rotation advanced on SO(3) (RKMK
+        RK4, class docstring)."""
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"dt must be > 0 and finite, got {dt}")
+        if method not in _METHODS:
+            raise ConfigError(f"method must be one of {_METHODS}, got {method!r}")
+        y = self._pack(state)
+        u = self._inputs(tau)
+        att = state.attached
+        t = state.t
+        rot, om = self._rot, self._omega
+        R0 = y[rot].reshape(3, 3).copy()
+
+        def at(y_base: FloatArray, sigma: FloatArray) -> FloatArray:
+            y_base[rot] = (_so3_exp(sigma) @ R0).ravel()
+            return y_base
+
+        if method == "rk4":
+            h = 0.5 * dt
+            k1, F0 = self._solve(t, y, u, att)
+            s1 = y[om].copy()
+            sig2 = h * s1
+            y2 = at(y + h * k1, sig2)
+            k2, _ = self._solve(t + h, y2, u, att)
+            s2 = _so3_dexp_inv(sig2) @ y2[om]
+            sig3 = h * s2
+            y3 = at(y + h * k2, sig3)
+            k3, _ = self._solve(t + h, y3, u, att)
+            s3 = _so3_dexp_inv(sig3) @ y3[om]
+            sig4 = dt * s3
+            y4 = at(y + dt * k3, sig4)
+            k4, _ = self._solve(t + dt, y4, u, att)
+            s4 = _so3_dexp_inv(sig4) @ y4[om]
+            y_new = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            at(y_new, (dt / 6.0) * (s1 + 2.0 * (s2 + s3) + s4))
+        else:
+            k1, F0 = self._solve(t, y, u, att)
+            y_new = y.copy()
+            for o, rm in zip(self._offsets, self._models, strict=True):
+                zs = slice(o + rm.nq, o + rm.nq + rm.n)
+                y_new[zs] += dt * k1[zs]
+                z = y_new[zs]
+                th = y[o + 2]
+                y_new[o] += dt * z[0] * np.cos(th)
+                y_new[o + 1] += dt * z[0] * np.sin(th)
+                y_new[o + 2 : o + rm.nq] += dt * z[1:]
+            p = self._o_payload
+            y_new[p + 12 :] += dt * k1[p + 12 :]
+            y_new[p : p + 3] += dt * y_new[p + 12 : p + 15]
+            at(y_new, dt * y_new[om])
+        return self._unpack(t + dt, y_new, att), F0
+
+    # ------------------------------------------------------------------ energy
+    def energy(self, state: PlantState) -> Energy:
+        """Kinetic ``½Σζᵀ M_r ζ + ½ m |v|² + ½ ωᵀ R I_c Rᵀ ω`` and potential energy
+        (Pinocchio's plus ``m g z`` of the object)."""
+        y = self._pack(state)
+        kin = 0.0
+        pot = 0.0
+        for o, rm in zip(self._offsets, self._models, strict=True):
+            rm.set_state(y[o : o + rm.nq], y[o + rm.nq : o + rm.nq + rm.n])
+            kin += float(pin.computeKineticEnergy(rm.model, rm.data, rm._q, rm._v))
+            pot += float(pin.computePotentialEnergy(rm.model, rm.data, rm._q))
+        X = np.asarray(state.X_o, dtype=float)
+        V = np.asarray(state.V_o, dtype=float)
+        R = X[3:].reshape(3, 3)
+        w = V[3:]
+        kin += 0.5 * self._mass * float(V[:3] @ V[:3]) + 0.5 * float(w @ (R @ self._I_c @ R.T @ w))
+        pot += self._mass * self.gravity * float(X[2])
+        return Energy(kin, pot)
+
+    # ------------------------------------------------------------------ constraint reports
+    def grasp_residual(self, state: PlantState) -> FloatArray:
+        """(N, 6): ``(p_E − p_G, log(R_E R_Gᵀ))`` per attached grasp (world-aligned rotation
+        vector of the robot's grasp frame relative to the object's); zero rows when open."""
+        X = np.asarray(state.X_o, dtype=float)
+        r, Rg, _, _, _ = self._object_terms(X, np.zeros(6))
+        res = np.zeros((self.n_robots, 6))
+        for i in range(self.n_robots):
+            if state.attached[i]:
+                pose = self.grasp_pose(i, state.q[i])
+                res[i, :3] = pose[:3] - (X[:3] + r[i])
+                res[i, 3:] = _so3_log(pose[3:].reshape(3, 3) @ Rg[i].T)
+        return res
+
+    def grasp_velocity_error(self, state: PlantState) -> FloatArray:
+        """(N, 6): ``J_i ζ_i − W_iᵀ V_o`` per attached grasp (zero rows for open ones)."""
+        X = np.asarray(state.X_o, dtype=float)
+        V = np.asarray(state.V_o, dtype=float)
+        _, _, vel, _, _ = self._object_terms(X, V)
+        err = np.zeros((self.n_robots, 6))
+        for i in range(self.n_robots):
+            if state.attached[i]:
+                err[i] = self.grasp_jacobian(i, state.q[i]) @ state.zeta[i] - vel[i]
+        return err
+
+    # ------------------------------------------------------------------ grasp events
+    def attach(self, state: PlantState, i: int, tolerance: float = 5e-3) -> PlantState:
+        """Attach grasp i as a plastic impact (:meth:`Plant.attach`); the tolerance bounds the
+        position error (m) and the rotation angle (rad) of the weld."""
+        self._robot(i)
+        att = list(state.attached)
+        att[int(i)] = True
+        new = replace(state, attached=tuple(att))
+        res = self.grasp_residual(new)[int(i)]
+        err = max(float(np.linalg.norm(res[:3])), float(np.linalg.norm(res[3:])))
+        if not err <= tolerance:
+            raise ConfigError(
+                f"attach: robot {self.robots[int(i)].name!r}'s grasp frame is {err:.3g} "
+                f"(m or rad) from grasp {i}; allowed tolerance {tolerance:g}"
+            )
+        return self.project_velocities(new)
+
+    def project_velocities(self, state: PlantState) -> PlantState:
+        """Velocities projected onto the attached welds in the kinetic-energy metric
+        (:meth:`Plant.project_velocities`, 6 rows per grasp)."""
+        y = self._pack(state)
+        att = [i for i in range(self.n_robots) if state.attached[i]]
+        if not att:
+            return self._unpack(state.t, y, state.attached)
+        p = self._o_payload
+        X, V = y[p : p + 12], y[p + 12 :]
+        r, _, vel, M_inv, _ = self._object_terms(X, V)
+        kk = 6 * len(att)
+        G = np.zeros((kk, kk))
+        err = np.empty(kk)
+        MJ: list[FloatArray] = []
+        for n_, i in enumerate(att):
+            rm, o = self._models[i], self._offsets[i]
+            q, z = y[o : o + rm.nq], y[o + rm.nq : o + rm.nq + rm.n]
+            M_r, _, J, *_ = rm.terms(q, z)
+            MiJt = np.asarray(np.linalg.solve(M_r, J.T), dtype=np.float64)
+            sl = slice(6 * n_, 6 * n_ + 6)
+            G[sl, sl] = J @ MiJt
+            err[sl] = J @ z - vel[i]
+            MJ.append(MiJt)
+        W = self._grasp_map(r[att])
+        G += W.T @ M_inv @ W
+        lam = self._solve_constraint(G, err, state.t)
+        for n_, i in enumerate(att):
+            rm, o = self._models[i], self._offsets[i]
+            y[o + rm.nq : o + rm.nq + rm.n] -= MJ[n_] @ lam[6 * n_ : 6 * n_ + 6]
+        y[p + 12 :] += M_inv @ (W @ lam)
+        return self._unpack(state.t, y, state.attached)

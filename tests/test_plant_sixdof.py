@@ -1,0 +1,597 @@
+"""Tests of the 6-DoF plant (payload task_dim 6: free object on SE(3), rigid welds), issue 11 B.
+
+The reference is Pinocchio's own constrained dynamics (``constraintDynamics``) on ONE model that
+holds every robot (planar root, arm) and the object as a free flyer, with a 6-D frame constraint
+per grasp; it is built here from the descriptions, not from comanip.plant. The no-slip condition
+of each platform (lateral velocity v_y = 0 of its planar joint, a nonholonomic constraint that
+Pinocchio's rigid constraints cannot express) is imposed by superposition: constraintDynamics is
+linear in the joint torques, so the lateral forces μ_i that make every lateral acceleration zero
+solve a small linear system built from Pinocchio calls with unit lateral forces.
+
+The robots are built by hand (the URDF converter is written in parallel): a UR5-like 6R arm
+(UR5's published URDF kinematics and link masses) and a TIAGo-like chain (torso lift, prismatic,
+then 7 revolute joints), each on the reference differential-drive platform. The tests are
+parametrised over robot factories so that URDF robots can be added to ROBOT_PAIRS.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from comanip.errors import ConfigError, DimensionError
+from comanip.payload import Grasp, Payload, grasp_map_blocks, load_distribution
+from comanip.plant import Plant, SixDofPlant
+from comanip.rigid_body import RigidBodyInertia
+from comanip.robots import (
+    Arm,
+    Joint,
+    JointType,
+    Link,
+    MobileManipulator,
+    Transform,
+    li_ge_wang_2008,
+)
+from comanip.spatial import axis_angle, rot_y, rot_z
+
+PI = np.pi
+GRAVITY = 9.81
+
+
+# ---------------------------------------------------------------------- robot factories
+def _ry(a: float) -> np.ndarray:
+    return rot_y(a)
+
+
+def ur5_like(name: str) -> MobileManipulator:
+    """UR5 (kinematics and masses of its published URDF; isotropic-ish link inertias) mounted
+    on the reference platform at its mass centre, 0.3 m up."""
+    R = JointType.REVOLUTE
+    ez, ey = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])
+    joints = (
+        Joint("shoulder_pan", R, ez, Transform(np.eye(3), np.array([0.0, 0.0, 0.089159]))),
+        Joint("shoulder_lift", R, ey, Transform(_ry(PI / 2), np.array([0.0, 0.13585, 0.0]))),
+        Joint("elbow", R, ey, Transform(np.eye(3), np.array([0.0, -0.1197, 0.425]))),
+        Joint("wrist_1", R, ey, Transform(_ry(PI / 2), np.array([0.0, 0.0, 0.39225]))),
+        Joint("wrist_2", R, ez, Transform(np.eye(3), np.array([0.0, 0.093, 0.0]))),
+        Joint("wrist_3", R, ey, Transform(np.eye(3), np.array([0.0, 0.0, 0.09465]))),
+    )
+    links = (
+        Link("shoulder", RigidBodyInertia(3.7, np.zeros(3), np.diag([0.0103, 0.0103, 0.0067]))),
+        Link(
+            "upper_arm",
+            RigidBodyInertia(8.393, np.array([0.0, 0.0, 0.28]), np.diag([0.2269, 0.2269, 0.0151])),
+        ),
+        Link(
+            "forearm",
+            RigidBodyInertia(2.275, np.array([0.0, 0.0, 0.25]), np.diag([0.0494, 0.0494, 0.0041])),
+        ),
+        Link("wrist_1", RigidBodyInertia(1.219, np.zeros(3), np.diag([0.0022, 0.0022, 0.0022]))),
+        Link("wrist_2", RigidBodyInertia(1.219, np.zeros(3), np.diag([0.0022, 0.0022, 0.0022]))),
+        Link("wrist_3", RigidBodyInertia(0.1879, np.zeros(3), np.diag([1.3e-4, 1.3e-4, 1.9e-4]))),
+    )
+    tip = Transform(rot_z(PI / 2), np.array([0.0, 0.0823, 0.0]))
+    platform = li_ge_wang_2008().platform
+    mount = Transform(np.eye(3), np.array([1.0, 0.0, 0.3]))
+    return MobileManipulator(name, platform, Arm(joints, links, tip), mount)
+
+
+def tiago_like(name: str) -> MobileManipulator:
+    """A torso lift (prismatic, z) and a 7-revolute arm with TIAGo-like alternating axes."""
+    P, R = JointType.PRISMATIC, JointType.REVOLUTE
+    ex, ey, ez = np.eye(3)
+    spec = [
+        ("torso_lift", P, ez, [0.0, 0.0, 0.2], 6.0, [0.0, 0.0, 0.3]),
+        ("arm_1", R, ez, [0.15, 0.0, 0.5], 1.6, [0.05, 0.0, 0.0]),
+        ("arm_2", R, ey, [0.12, 0.0, -0.02], 1.8, [0.08, 0.0, 0.0]),
+        ("arm_3", R, ex, [0.05, 0.0, 0.0], 2.0, [0.15, 0.0, 0.0]),
+        ("arm_4", R, ey, [0.3, 0.0, 0.02], 1.4, [0.1, 0.0, 0.0]),
+        ("arm_5", R, ex, [0.1, 0.0, 0.0], 1.0, [0.1, 0.0, 0.0]),
+        ("arm_6", R, ey, [0.2, 0.0, 0.0], 0.4, [0.02, 0.0, 0.0]),
+        ("arm_7", R, ex, [0.05, 0.0, 0.0], 0.3, [0.03, 0.0, 0.0]),
+    ]
+    joints = tuple(
+        Joint(n, kind, axis, Transform(np.eye(3), np.array(o))) for n, kind, axis, o, _, _ in spec
+    )
+    links = tuple(
+        Link(n, RigidBodyInertia(m, np.array(c), m * np.diag([0.004, 0.005, 0.006])))
+        for n, _, _, _, m, c in spec
+    )
+    tip = Transform(np.eye(3), np.array([0.1, 0.0, 0.0]))
+    platform = li_ge_wang_2008().platform
+    mount = Transform(np.eye(3), np.array([0.8, 0.0, 0.1]))
+    return MobileManipulator(name, platform, Arm(joints, links, tip), mount)
+
+
+# Nominal arm postures (away from arm singularities) and the spread of the random ones.
+NOMINAL = {
+    "ur5_like": np.array([0.3, -1.0, 1.2, -0.6, 1.1, 0.4]),
+    "tiago_like": np.array([0.15, 0.3, 0.5, -0.4, 1.2, 0.3, 0.6, -0.3]),
+}
+FACTORIES: dict[str, Callable[[str], MobileManipulator]] = {
+    "ur5_like": ur5_like,
+    "tiago_like": tiago_like,
+}
+ROBOT_PAIRS = [("ur5_like", "ur5_like"), ("tiago_like", "tiago_like"), ("ur5_like", "tiago_like")]
+BASES = ([0.0, 0.0, 0.0], [2.4, 0.1, PI])  # (x, y, heading) of the two platforms
+
+
+def payload_inertia() -> RigidBodyInertia:
+    """3 kg with a full (non-diagonal) inertia tensor in O."""
+    Q = axis_angle([1.0, 2.0, 3.0], 0.7)
+    return RigidBodyInertia(3.0, np.zeros(3), Q @ np.diag([0.2, 0.3, 0.4]) @ Q.T)
+
+
+def random_configuration(robot_key: str, base, rng: np.random.Generator, spread: float):
+    arm = NOMINAL[robot_key] + spread * rng.uniform(-1.0, 1.0, NOMINAL[robot_key].size)
+    b = np.array(base, dtype=float) + spread * rng.uniform(-0.2, 0.2, 3)
+    return np.concatenate((b, arm))
+
+
+# ---------------------------------------------------------------------- the independent model
+class JointModelOfAll:
+    """ONE Pinocchio model: every robot (planar root, arm) and the object (free flyer), with a
+    6-D frame constraint per grasp, built from the descriptions only."""
+
+    def __init__(self, robots, payload: Payload, gravity: float = GRAVITY) -> None:
+        model = pin.Model()
+        self.v_index: list[int] = []  # first velocity index of each robot's planar joint
+        self.q_index: list[int] = []
+        tips = []
+        for k, robot in enumerate(robots):
+            root = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), f"p{k}")
+            self.v_index.append(model.joints[root].idx_v)
+            self.q_index.append(model.joints[root].idx_q)
+            model.appendBodyToJoint(root, self._inertia(robot.platform.inertia), pin.SE3.Identity())
+            parent = root
+            for j, (joint, link) in enumerate(zip(robot.arm.joints, robot.arm.links, strict=True)):
+                placement = self._se3(joint.origin)
+                if j == 0:
+                    placement = self._se3(robot.mount) * placement
+                axis = np.array(joint.axis, dtype=float)
+                jm = (
+                    pin.JointModelPrismaticUnaligned(axis)
+                    if joint.prismatic
+                    else pin.JointModelRevoluteUnaligned(axis)
+                )
+                parent = model.addJoint(parent, jm, placement, f"r{k}_{joint.name}")
+                model.appendBodyToJoint(parent, self._inertia(link.inertia), pin.SE3.Identity())
+            tips.append((parent, self._se3(robot.arm.tip)))
+        obj = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "object")
+        model.appendBodyToJoint(obj, self._inertia(payload.inertia), pin.SE3.Identity())
+        self.obj_q = model.joints[obj].idx_q
+        self.obj_v = model.joints[obj].idx_v
+        model.gravity = pin.Motion(np.array([0.0, 0.0, -gravity, 0.0, 0.0, 0.0]))
+        self.model = model
+        self.data = model.createData()
+        self.robots = tuple(robots)
+        # joint1 = the object (placement: grasp frame in O), joint2 = the robot's last joint
+        # (placement: its tip). Pinocchio's λ is then the wrench on joint1, i.e. on the object,
+        # at the contact frame, here world-aligned: the plant's f_i.
+        self.all_constraints = [
+            pin.RigidConstraintModel(
+                pin.ContactType.CONTACT_6D,
+                model,
+                obj,
+                pin.SE3(np.array(g.rotation), np.array(g.position)),
+                tip_joint,
+                tip_placement,
+                pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
+            )
+            for g, (tip_joint, tip_placement) in zip(payload.grasps, tips, strict=True)
+        ]
+
+    @staticmethod
+    def _se3(T: Transform) -> pin.SE3:
+        return pin.SE3(np.array(T.R, dtype=float), np.array(T.p, dtype=float))
+
+    @staticmethod
+    def _inertia(I: RigidBodyInertia) -> pin.Inertia:
+        return pin.Inertia(float(I.mass), np.array(I.com), np.array(I.inertia))
+
+    def qv(self, q_list, zeta_list, X_o, V_o):
+        q = np.zeros(self.model.nq)
+        v = np.zeros(self.model.nv)
+        for k, (qi, zi) in enumerate(zip(q_list, zeta_list, strict=True)):
+            iq, iv = self.q_index[k], self.v_index[k]
+            n = len(qi) - 3
+            q[iq : iq + 4] = [qi[0], qi[1], np.cos(qi[2]), np.sin(qi[2])]
+            q[iq + 4 : iq + 4 + n] = qi[3:]
+            v[iv] = zi[0]
+            v[iv + 2] = zi[1]
+            v[iv + 3 : iv + 3 + n] = zi[2:]
+        R = np.asarray(X_o[3:]).reshape(3, 3)
+        q[self.obj_q : self.obj_q + 3] = X_o[:3]
+        q[self.obj_q + 3 : self.obj_q + 7] = pin.Quaternion(R).coeffs()
+        v[self.obj_v : self.obj_v + 3] = R.T @ V_o[:3]  # body-frame velocity of O's origin
+        v[self.obj_v + 3 : self.obj_v + 6] = R.T @ V_o[3:]
+        return q, v
+
+    def tip_jacobian(self, q, k: int) -> np.ndarray:
+        """(6, n_dof) world-aligned Jacobian of robot k's grasp frame per its ζ."""
+        cm = self.all_constraints[k]
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(
+            model, data, cm.joint2_id, cm.joint2_placement, pin.LOCAL_WORLD_ALIGNED
+        )
+        iv = self.v_index[k]
+        n = self.robots[k].n_dof
+        cols = [iv, *range(iv + 2, iv + 2 + n - 1)]
+        return np.asarray(J[:, cols])
+
+    def object_grasp_velocity(self, q, k: int, V_o) -> np.ndarray:
+        """World-aligned twist of the object's grasp frame k for the object twist V_o."""
+        model, data = self.model, self.data
+        pin.framesForwardKinematics(model, data, q)
+        cm = self.all_constraints[k]
+        p_g = (data.oMi[cm.joint1_id] * cm.joint1_placement).translation
+        p_o = data.oMi[cm.joint1_id].translation
+        return np.concatenate((V_o[:3] + np.cross(V_o[3:], p_g - p_o), V_o[3:]))
+
+    def dynamics(self, q, v, u_list, attached):
+        """(ζ̇ per robot, dV_o world-aligned, f (N, 6)) with no slip imposed by superposition."""
+        model, data = self.model, self.data
+        cms = pin.StdVec_RigidConstraintModel()
+        cds = pin.StdVec_RigidConstraintData()
+        for c, held in zip(self.all_constraints, attached, strict=True):
+            if held:
+                cms.append(c)
+                cds.append(c.createData())
+        pin.initConstraintDynamics(model, data, cms, cds)
+        prox = pin.ProximalSettings(1e-14, 0.0, 1)
+        tau = np.zeros(model.nv)
+        for k, u in enumerate(u_list):
+            iv = self.v_index[k]
+            n = len(u)
+            tau[iv] = u[0]
+            tau[iv + 2 : iv + 2 + n - 1] = u[1:]
+        lat = np.array(self.v_index) + 1
+
+        def solve(t):
+            a = pin.constraintDynamics(model, data, q, v, t, cms, cds, prox).copy()
+            return a, np.array(data.lambda_c).copy()
+
+        a0, _ = solve(tau)
+        N = len(u_list)
+        D = np.zeros((N, N))
+        for k in range(N):
+            e = tau.copy()
+            e[lat[k]] += 1.0
+            ak, _ = solve(e)
+            D[:, k] = ak[lat] - a0[lat]
+        mu = np.linalg.solve(D, -a0[lat])
+        tau_ns = tau.copy()
+        tau_ns[lat] += mu
+        a, lam = solve(tau_ns)
+        assert np.max(np.abs(a[lat])) < 1e-9 * (1.0 + np.max(np.abs(a)))
+        dzeta = []
+        for k, u in enumerate(u_list):
+            iv = self.v_index[k]
+            n = len(u)
+            dzeta.append(np.concatenate(([a[iv]], a[iv + 2 : iv + 2 + n - 1])))
+        R = q[self.obj_q + 3 : self.obj_q + 7]
+        Rm = pin.Quaternion(R[3], R[0], R[1], R[2]).matrix()
+        vb = v[self.obj_v : self.obj_v + 3]
+        wb = v[self.obj_v + 3 : self.obj_v + 6]
+        ab = a[self.obj_v : self.obj_v + 6]
+        dV = np.concatenate((Rm @ (ab[:3] + np.cross(wb, vb)), Rm @ ab[3:]))
+        F = np.zeros((N, 6))
+        F[np.flatnonzero(attached)] = lam.reshape(-1, 6)
+        return dzeta, dV, F
+
+
+# ---------------------------------------------------------------------- random consistent states
+def consistent_case(pair, rng: np.random.Generator, spread: float = 0.3):
+    """Robots at random configurations, the object at their tips' centroid with a random
+    orientation; the grasps are defined where the tips are (so the welds hold exactly), and
+    velocities are random but consistent: ζ_i = J_i⁺ W_iᵀ V_o + a random null-space part, with
+    J_i from the independent model."""
+    robots = tuple(FACTORIES[key](f"{key}{k}") for k, key in enumerate(pair))
+    qs = [random_configuration(key, BASES[k], rng, spread) for k, key in enumerate(pair)]
+    # Tip poses from a throwaway independent model (the payload's grasps do not matter here).
+    dummy = Payload(payload_inertia(), tuple(Grasp(np.zeros(3)) for _ in robots), task_dim=6)
+    ref = JointModelOfAll(robots, dummy)
+    zeros = [np.zeros(r.n_dof) for r in robots]
+    q0, _ = ref.qv(qs, zeros, np.concatenate((np.zeros(3), np.eye(3).ravel())), np.zeros(6))
+    pin.framesForwardKinematics(ref.model, ref.data, q0)
+    tips = []
+    for cm in ref.all_constraints:
+        T = ref.data.oMi[cm.joint2_id] * cm.joint2_placement
+        tips.append((T.translation.copy(), T.rotation.copy()))
+    p_o = np.mean([t[0] for t in tips], axis=0) + rng.uniform(-0.05, 0.05, 3)
+    R_o = axis_angle(rng.normal(size=3), rng.uniform(0.0, PI))
+    grasps = tuple(Grasp(R_o.T @ (p - p_o), R_o.T @ Rt) for p, Rt in tips)
+    payload = Payload(payload_inertia(), grasps, task_dim=6)
+    X_o = np.concatenate((p_o, R_o.ravel()))
+    V_o = np.concatenate((rng.normal(scale=0.3, size=3), rng.normal(scale=0.5, size=3)))
+    ref = JointModelOfAll(robots, payload)
+    q_pin, _ = ref.qv(qs, zeros, X_o, V_o)
+    zetas = []
+    for k, r in enumerate(robots):
+        J = ref.tip_jacobian(q_pin, k)
+        target = ref.object_grasp_velocity(q_pin, k, V_o)
+        Jp = np.linalg.pinv(J)
+        null = (np.eye(r.n_dof) - Jp @ J) @ rng.normal(scale=0.5, size=r.n_dof)
+        zetas.append(Jp @ target + null)
+    return robots, payload, qs, zetas, X_o, V_o, ref
+
+
+def random_torques(robots, rng):
+    return [rng.normal(scale=20.0, size=r.n_dof) for r in robots]
+
+
+def rel_err(a, b) -> float:
+    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+# ---------------------------------------------------------------------- (1) against Pinocchio
+@pytest.mark.parametrize("pair", ROBOT_PAIRS, ids=["-".join(p) for p in ROBOT_PAIRS])
+def test_closed_chain_matches_pinocchio_constraint_dynamics(pair):
+    """50 random consistent states: ζ̇_i, dV_o and f_i equal Pinocchio's constraintDynamics
+    (one model, free-flyer object, CONTACT_6D welds, no slip by superposition) to 1e-9."""
+    rng = np.random.default_rng(20261216)
+    worst = {"dzeta": 0.0, "dV": 0.0, "f": 0.0, "weld": 0.0}
+    for _ in range(50):
+        robots, payload, qs, zetas, X_o, V_o, ref = consistent_case(pair, rng)
+        plant = Plant(robots, payload, gravity=GRAVITY)
+        assert isinstance(plant, SixDofPlant)
+        state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+        worst["weld"] = max(
+            worst["weld"],
+            float(np.max(np.abs(plant.grasp_residual(state)))),
+            float(np.max(np.abs(plant.grasp_velocity_error(state)))),
+        )
+        tau = random_torques(robots, rng)
+        acc = plant.forward_dynamics(state, tau)
+        q_pin, v_pin = ref.qv(qs, zetas, X_o, V_o)
+        u = [r.input_matrix() @ t for r, t in zip(robots, tau, strict=True)]
+        dz_ref, dV_ref, F_ref = ref.dynamics(q_pin, v_pin, u, [True] * len(robots))
+        worst["dzeta"] = max(
+            worst["dzeta"], rel_err(np.concatenate(acc.dzeta), np.concatenate(dz_ref))
+        )
+        worst["dV"] = max(worst["dV"], rel_err(acc.dV_o, dV_ref))
+        worst["f"] = max(worst["f"], rel_err(acc.grasp_wrenches, F_ref))
+    print(pair, worst)
+    assert worst["weld"] < 1e-12
+    assert worst["dzeta"] < 1e-9 and worst["dV"] < 1e-9 and worst["f"] < 1e-9, worst
+
+
+def test_object_newton_euler_and_robot_equations_hold_with_the_wrenches():
+    """The plant's accelerations and wrenches satisfy the object's Newton–Euler equations with
+    comanip.payload's grasp map (world-aligned at the mass centre) and each robot's equation
+    ``u = M_r ζ̇ + b_r + J_iᵀ f_i`` through Pinocchio's RNEA (inverse_dynamics)."""
+    rng = np.random.default_rng(7)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "tiago_like"), rng)
+    plant = Plant(robots, payload)
+    state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+    tau = random_torques(robots, rng)
+    acc = plant.forward_dynamics(state, tau)
+    R = X_o[3:].reshape(3, 3)
+    I_w = R @ payload.inertia.inertia @ R.T
+    w = V_o[3:]
+    F_o = np.einsum("nij,nj->i", grasp_map_blocks(payload, X_o), acc.grasp_wrenches)
+    m = payload.inertia.mass
+    lhs = np.concatenate(
+        (m * acc.dV_o[:3] + [0.0, 0.0, m * GRAVITY], I_w @ acc.dV_o[3:] + np.cross(w, I_w @ w))
+    )
+    assert rel_err(lhs, F_o) < 1e-12
+    for i, r in enumerate(robots):
+        u = plant.inverse_dynamics(i, qs[i], zetas[i], acc.dzeta[i], acc.grasp_wrenches[i])
+        assert rel_err(u, r.input_matrix() @ tau[i]) < 1e-10
+    # The wrenches at rest under gravity-compensating torques: f = W⁺ (weight), no motion.
+    rest = plant.initial_state(qs, X_o, tolerance=1e-12)
+    f_share = (load_distribution(payload, X_o) @ np.array([0, 0, m * GRAVITY, 0, 0, 0])).reshape(
+        2, 6
+    )
+    u_hold = [
+        plant.inverse_dynamics(i, qs[i], np.zeros(r.n_dof), np.zeros(r.n_dof), f_share[i])
+        for i, r in enumerate(robots)
+    ]
+    tau_hold = [plant.actuator_torques(i, u) for i, u in enumerate(u_hold)]
+    acc = plant.forward_dynamics(rest, tau_hold)
+    assert max(np.max(np.abs(d)) for d in acc.dzeta) < 1e-10
+    assert np.max(np.abs(acc.dV_o)) < 1e-10
+    # The robots are redundant (8 and 10 coordinates for 6): the wrench split is determined by
+    # the closed chain; the hold was built for the equal share and must reproduce it.
+    assert rel_err(acc.grasp_wrenches, f_share) < 1e-9
+
+
+def run(plant, state, T, dt, tau, callback=None):
+    for _ in range(round(T / dt)):
+        state = plant.step(state, tau, dt)
+        if callback is not None:
+            callback(state)
+    return state
+
+
+@pytest.mark.slow
+def test_passive_energy_is_conserved_for_5_s():
+    """Passive (zero torques), gravity-free, moving: 5 s with RK4 at 1 ms, relative energy drift
+    < 1e-8; the rotation stays orthonormal and the welds closed."""
+    rng = np.random.default_rng(11)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "ur5_like"), rng, 0.2)
+    plant = Plant(robots, payload, gravity=0.0)
+    zetas = [0.5 * z for z in zetas]
+    V_o = 0.5 * V_o
+    state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+    E0 = plant.energy(state).total
+    assert E0 > 1.0
+    worst = [0.0]
+
+    def weld(s):
+        worst[0] = max(worst[0], float(np.max(np.abs(plant.grasp_residual(s)))))
+
+    tau = [np.zeros(r.n_dof) for r in robots]
+    end = state
+    for _ in range(10):
+        end = run(plant, end, 0.5, 1e-3, tau)
+        weld(end)
+    drift = abs(plant.energy(end).total - E0) / E0
+    R = end.X_o[3:].reshape(3, 3)
+    orth = float(np.abs(R.T @ R - np.eye(3)).max())
+    print(f"energy drift {drift:.3g}, weld {worst[0]:.3g}, |RᵀR − I| {orth:.3g}")
+    assert drift < 1e-8
+    assert worst[0] < 1e-8
+    assert np.max(np.abs(R.T @ R - np.eye(3))) < 1e-13
+
+
+def _distance(plant, a, b) -> float:
+    """Max-abs difference of two states: configurations, velocities, p, R and V_o."""
+    d = [np.max(np.abs(np.asarray(x) - np.asarray(y))) for x, y in zip(a.q, b.q, strict=True)]
+    d += [
+        np.max(np.abs(np.asarray(x) - np.asarray(y))) for x, y in zip(a.zeta, b.zeta, strict=True)
+    ]
+    d += [np.max(np.abs(a.X_o - b.X_o)), np.max(np.abs(a.V_o - b.V_o))]
+    return float(max(d))
+
+
+def test_rk4_on_se3_is_fourth_order():
+    """RK4 (RKMK on SO(3)) at dt, dt/2, dt/4 under gravity with torques: the differences of
+    successive solutions shrink by ≈ 16 (4th order)."""
+    rng = np.random.default_rng(3)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "tiago_like"), rng, 0.2)
+    plant = Plant(robots, payload, baumgarte=(0.0, 0.0))
+    state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+    tau = [0.2 * t for t in random_torques(robots, rng)]
+    T = 0.16
+    ends = [run(plant, state, T, dt, tau) for dt in (0.016, 0.008, 0.004)]
+    e1 = _distance(plant, ends[0], ends[1])
+    e2 = _distance(plant, ends[1], ends[2])
+    print(f"differences {e1:.3g}, {e2:.3g}, ratio {e1 / e2:.3g}")
+    assert e2 > 1e-11  # above rounding
+    assert 13.0 < e1 / e2 < 19.0
+
+
+def _hold_torques(plant, state):
+    m = plant.payload.inertia.mass
+    f = (
+        load_distribution(plant.payload, state.X_o) @ np.array([0, 0, m * plant.gravity, 0, 0, 0])
+    ).reshape(plant.n_robots, 6)
+    tau = []
+    for i, r in enumerate(plant.robots):
+        z0 = np.zeros(r.n_dof)
+        u = plant.inverse_dynamics(i, state.q[i], z0, z0, f[i])
+        tau.append(plant.actuator_torques(i, u))
+    return tau
+
+
+def test_driven_run_keeps_the_welds_closed():
+    """0.5 s with holding torques plus a perturbation (the object moves by cm): weld residual
+    (position and rotation vector) < 1e-8 at every step; the velocity residual too."""
+    rng = np.random.default_rng(5)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "ur5_like"), rng, 0.2)
+    plant = Plant(robots, payload)
+    state = plant.initial_state(qs, X_o, [0.2 * z for z in zetas], 0.2 * V_o, tolerance=1e-12)
+    tau = [t + rng.normal(scale=5.0, size=t.size) for t in _hold_torques(plant, state)]
+    worst = [0.0, 0.0]
+
+    def check(s):
+        worst[0] = max(worst[0], float(np.max(np.abs(plant.grasp_residual(s)))))
+        worst[1] = max(worst[1], float(np.max(np.abs(plant.grasp_velocity_error(s)))))
+
+    end = run(plant, state, 0.5, 1e-3, tau, check)
+    moved = float(np.linalg.norm(end.X_o[:3] - X_o[:3]))
+    print(f"moved {moved:.3g} m, weld {worst[0]:.3g}, velocity residual {worst[1]:.3g}")
+    assert moved > 0.01
+    assert worst[0] < 1e-8 and worst[1] < 1e-8
+
+
+def test_release_and_attach_one_grasp():
+    """Released: zero wrench, the robot moves on its own dynamics, the other weld holds.
+    Attach: refused when far, a plastic impact (velocities consistent, kinetic energy not
+    raised) when near; a 1 mm / 1 mrad weld error is pulled in by Baumgarte."""
+    rng = np.random.default_rng(9)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "tiago_like"), rng, 0.2)
+    plant = Plant(robots, payload)
+    state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+    tau = _hold_torques(plant, state)
+    open_ = plant.release(state, 1)
+    acc = plant.forward_dynamics(open_, tau)
+    assert np.all(acc.grasp_wrenches[1] == 0.0)
+    M_r, b_r = plant.reduced_dynamics(1, qs[1], zetas[1])
+    free = np.linalg.solve(M_r, robots[1].input_matrix() @ tau[1] - b_r)
+    assert rel_err(acc.dzeta[1], free) < 1e-10
+    assert np.all(plant.grasp_residual(open_)[1] == 0.0)
+    # Robot 1 drifts away while open; attaching far away is refused.
+    later = run(plant, open_, 0.1, 1e-3, tau)
+    assert np.max(np.abs(plant.grasp_residual(later)[0])) < 1e-8
+    with pytest.raises(ConfigError, match="attach"):
+        plant.attach(later, 1, tolerance=1e-4)
+    # Attach near: robot 1 at the start pose with a 1 mm / 1 mrad offset of the object, moving
+    # inconsistently; a plastic impact.
+    X_near = X_o.copy()
+    X_near[:3] += [1e-3, 0.0, 0.0]
+    X_near[3:] = (axis_angle([0.0, 0.0, 1.0], 1e-3) @ X_o[3:].reshape(3, 3)).ravel()
+    zeta_bad = [zetas[0], zetas[1] + 0.1]
+    near = plant.initial_state(qs, X_near, zeta_bad, V_o, attached=(True, False), tolerance=None)
+    E_before = plant.energy(near).kinetic
+    joined = plant.attach(near, 1, tolerance=5e-3)
+    assert joined.attached == (True, True)
+    assert np.max(np.abs(plant.grasp_velocity_error(joined))) < 1e-10
+    assert plant.energy(joined).kinetic <= E_before
+    e0 = float(np.max(np.abs(plant.grasp_residual(joined))))
+    assert e0 > 5e-4
+    after = run(plant, joined, 0.5, 1e-3, tau)
+    e1 = float(np.max(np.abs(plant.grasp_residual(after))))
+    print(f"weld error {e0:.3g} → {e1:.3g} after 0.5 s")
+    assert e1 < 1e-2 * e0
+
+
+def test_payload_change_builds_a_6dof_plant_with_the_new_inertia():
+    rng = np.random.default_rng(13)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("tiago_like", "tiago_like"), rng)
+    plant = Plant(robots, payload)
+    state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+    heavier = RigidBodyInertia(7.0, np.zeros(3), np.diag([0.5, 0.6, 0.7]))
+    other = plant.with_payload_inertia(heavier)
+    assert isinstance(other, SixDofPlant) and other.payload_inertia is heavier
+    tau = random_torques(robots, rng)
+    acc = other.forward_dynamics(state, tau)
+    R = X_o[3:].reshape(3, 3)
+    I_w = R @ heavier.inertia @ R.T
+    w = V_o[3:]
+    F_o = np.einsum("nij,nj->i", grasp_map_blocks(payload, X_o), acc.grasp_wrenches)
+    lhs = np.concatenate(
+        (7.0 * acc.dV_o[:3] + [0.0, 0.0, 7.0 * GRAVITY], I_w @ acc.dV_o[3:] + np.cross(w, I_w @ w))
+    )
+    assert rel_err(lhs, F_o) < 1e-12
+    assert rel_err(plant.forward_dynamics(state, tau).dV_o, acc.dV_o) > 1e-3
+
+
+def test_state_shapes_and_rotation_are_checked():
+    rng = np.random.default_rng(17)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "ur5_like"), rng)
+    plant = Plant(robots, payload)
+    with pytest.raises(DimensionError, match="X_o"):
+        plant.initial_state(qs, X_o[:4])
+    with pytest.raises(DimensionError, match="V_o"):
+        plant.initial_state(qs, X_o, V_o=V_o[:4])
+    bad = X_o.copy()
+    bad[3:] *= 1.01
+    with pytest.raises(ConfigError, match="rotation"):
+        plant.initial_state(qs, bad)
+    far = X_o.copy()
+    far[0] += 0.1
+    with pytest.raises(ConfigError, match="grasp 0"):
+        plant.initial_state(qs, far)
+    s = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+    assert plant.grasp_wrenches(s, random_torques(robots, rng)).shape == (2, 6)
+    m = plant.measure(s)
+    assert m.X_o.shape == (12,) and m.V_o.shape == (6,)
+    assert np.max(np.abs(plant.lateral_velocities(s))) == 0.0
+
+
+def test_mujoco_plant_still_refuses_the_6dof_payload():
+    from comanip.errors import ModelError
+    from comanip.mujoco_plant import MujocoPlant
+
+    robots = (ur5_like("a"), ur5_like("b"))
+    payload = Payload(payload_inertia(), (Grasp(np.zeros(3)), Grasp(np.ones(3))), task_dim=6)
+    with pytest.raises(ModelError, match="task_dim"):
+        MujocoPlant(robots, payload)
