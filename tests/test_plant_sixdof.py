@@ -595,3 +595,58 @@ def test_mujoco_plant_still_refuses_the_6dof_payload():
     payload = Payload(payload_inertia(), (Grasp(np.zeros(3)), Grasp(np.ones(3))), task_dim=6)
     with pytest.raises(ModelError, match="task_dim"):
         MujocoPlant(robots, payload)
+
+
+# ---------------------------------------------------------------------- payload, 6-D
+def test_payload_6d_grasp_geometry_agrees_with_the_plant():
+    """comanip.payload's 6-D grasp poses, velocities W_iᵀV_o and drift (d/dt W_iᵀ)V_o agree
+    with the plant's robots (Pinocchio) at consistent states: the pose of each tip, J_i ζ_i,
+    and the tip's classical acceleration along a motion with ζ̇ from the plant."""
+    from comanip.payload import grasp_poses, grasp_velocities, grasp_velocity_drift
+
+    rng = np.random.default_rng(21)
+    for _ in range(5):
+        robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "tiago_like"), rng)
+        plant = Plant(robots, payload)
+        state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+        poses = grasp_poses(payload, X_o)
+        vel = grasp_velocities(payload, X_o, V_o)
+        acc = plant.forward_dynamics(state, random_torques(robots, rng))
+        drift = grasp_velocity_drift(payload, X_o, V_o)
+        dV_g = np.einsum("nji,j->ni", grasp_map_blocks(payload, X_o), acc.dV_o) + drift
+        for i in range(2):
+            assert np.max(np.abs(plant.grasp_pose(i, qs[i]) - poses[i])) < 1e-12
+            J = plant.grasp_jacobian(i, qs[i])
+            assert np.max(np.abs(J @ zetas[i] - vel[i])) < 1e-12
+            tip_acc = J @ acc.dzeta[i] + plant.grasp_drift(i, qs[i], zetas[i])
+            assert rel_err(tip_acc, dV_g[i]) < 1e-9
+
+
+def test_internal_wrenches_6d_batched_equals_internal_part():
+    """The batched 6-D internal wrenches equal internal_part sample by sample, over the
+    attached grasps only (an open grasp gets a zero row); W f_int = 0."""
+    from comanip.payload import grasp_map, internal_part, internal_wrenches
+
+    rng = np.random.default_rng(23)
+    grasps = tuple(Grasp(rng.normal(size=3), axis_angle(rng.normal(size=3), 1.0)) for _ in range(3))
+    payload = Payload(payload_inertia(), grasps, task_dim=6)
+    X = np.array(
+        [
+            np.concatenate((rng.normal(size=3), axis_angle(rng.normal(size=3), 2.0).ravel()))
+            for _ in range(4)
+        ]
+    )
+    f = rng.normal(size=(4, 3, 6))
+    att = np.array([[1, 1, 1], [1, 0, 1], [0, 0, 0], [0, 1, 1]])
+    out = internal_wrenches(payload, X, f, att)
+    for j in range(4):
+        held = np.flatnonzero(att[j])
+        expect = np.zeros((3, 6))
+        if held.size:
+            sub = Payload(payload.inertia, tuple(grasps[k] for k in held), task_dim=6)
+            expect[held] = internal_part(sub, X[j], f[j, held].ravel()).reshape(-1, 6)
+            assert np.max(np.abs(grasp_map(sub, X[j]) @ expect[held].ravel())) < 1e-12
+        assert np.max(np.abs(out[j] - expect)) < 1e-12
+    nan = X.copy()
+    nan[1, 0] = np.nan
+    assert np.isnan(internal_wrenches(payload, nan, f)[1]).all()

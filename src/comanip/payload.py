@@ -351,14 +351,13 @@ def internal_wrenches(
     ndarray, shape (n, N, k)
         NaN where the pose or the wrenches are not finite.
     """
-    n, N, k = f.shape
+    n, N, _ = f.shape
     out = np.full_like(f, np.nan)
     ok = np.all(np.isfinite(X_o), axis=1) & np.all(np.isfinite(f.reshape(n, -1)), axis=1)
     if not ok.any():
         return out
-    if payload.task_dim != 4:  # pragma: no cover - the plant implements only the 4-DoF task
-        for j in np.flatnonzero(ok):
-            out[j] = internal_part(payload, X_o[j], f[j].ravel()).reshape(N, k)
+    if payload.task_dim == 6:
+        out[ok] = _internal_wrenches_6d(payload, X_o[ok], f[ok], attached, ok)
         return out
     # W_i = [[I3, 0], [(-r_y, r_x, 0), 1]] with r_i = Rz(β) p_i (comanip.payload.grasp_map),
     # stacked for every sample; W⁺ = Wᵀ (W Wᵀ)⁻¹ is the Moore-Penrose (equal-sharing) inverse.
@@ -387,3 +386,36 @@ def internal_wrenches(
     lam = np.linalg.solve(G, F_o[..., None])[..., 0]
     out[ok] = (fv - np.einsum("mji,mj->mi", W, lam)).reshape(m, N, 4)
     return out
+
+
+def _internal_wrenches_6d(
+    payload: Payload,
+    X: FloatArray,
+    fv: FloatArray,
+    attached: FloatArray | None,
+    ok: NDArray[np.bool_],
+) -> FloatArray:
+    """:func:`internal_wrenches` for the 6-DoF task on the finite samples (poses X (m, 12),
+    wrenches fv (m, N, 6)): ``W_i = [[I, 0], [S(r_i), I]]`` with ``r_i = R_WO p_i`` per sample,
+    open grasps masked out as in the 4-DoF path."""
+    m, N, _ = fv.shape
+    R = X[:, 3:].reshape(m, 3, 3)
+    P = np.array([g.position for g in payload.grasps])
+    r = np.einsum("mij,nj->mni", R, P)  # (m, N, 3) world-aligned lever arms
+    W4 = np.zeros((m, 6, N, 6))
+    eye3 = np.eye(3)
+    W4[:, :3, :, :3] = eye3[None, :, None, :]
+    W4[:, 3:, :, 3:] = eye3[None, :, None, :]
+    W4[:, 3:, :, :3] = np.swapaxes(skew(r), 1, 2)
+    if attached is not None:
+        mask = (np.asarray(attached, dtype=float)[ok] != 0.0).astype(float)
+        W4 = W4 * mask[:, None, :, None]
+        fv = fv * mask[:, :, None]
+    W = W4.reshape(m, 6, 6 * N)
+    f_flat = fv.reshape(m, 6 * N)
+    F_o = np.einsum("mij,mj->mi", W, f_flat)
+    G = W @ np.swapaxes(W, 1, 2)
+    none = ~np.any(G != 0.0, axis=(1, 2))  # no grasp attached: nothing is internal
+    G[none] = np.eye(6)
+    lam = np.linalg.solve(G, F_o[..., None])[..., 0]
+    return np.asarray((f_flat - np.einsum("mji,mj->mi", W, lam)).reshape(m, N, 6))
