@@ -117,7 +117,10 @@ from then on and the robot moves on its own); :meth:`Plant.attach` adds them bac
 impact: the velocities are projected, in the kinetic-energy metric H, onto the null space of the
 new A (``vel⁺ = vel − H⁻¹Aᵀ (A H⁻¹ Aᵀ)⁻¹ A vel``).
 
-The 6-DoF payload (``task_dim = 6``) is not implemented: :class:`Plant` raises ModelError.
+The 6-DoF payload (``task_dim = 6``): ``Plant(robots, payload)`` builds a :class:`SixDofPlant`
+(free object on R³ × SO(3), integrated by RKMK RK4; a weld of 6 rows per grasp; 6-D grasp
+wrenches; its class docstring and docs/sixdof_plant.md). The 4-DoF code path above is untouched
+by it.
 """
 
 from __future__ import annotations
@@ -387,7 +390,7 @@ class Plant:
     robots : sequence of MobileManipulator
         One per grasp of ``payload``, in grasp order. True inertias are used.
     payload : Payload
-        The object (``task_dim`` must be 4).
+        The object; ``task_dim`` 4 here, 6 builds a :class:`SixDofPlant`.
     gravity : float
         Magnitude of the gravity acceleration, m/s² (world gravity is (0, 0, −gravity)).
     baumgarte : (float, float)
@@ -400,7 +403,7 @@ class Plant:
     Raises
     ------
     ModelError
-        If ``payload.task_dim`` is 6 (not implemented).
+        If ``Plant.__init__`` is given a 6-D payload directly (``Plant(...)`` dispatches it).
     ConfigError
         If the number of robots differs from the number of grasps or an option is out of range.
     """
