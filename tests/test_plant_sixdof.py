@@ -650,3 +650,81 @@ def test_internal_wrenches_6d_batched_equals_internal_part():
     nan = X.copy()
     nan[1, 0] = np.nan
     assert np.isnan(internal_wrenches(payload, nan, f)[1]).all()
+
+
+# ---------------------------------------------------------------------- the URDF built-ins
+def _scenario_case(name: str, rng: np.random.Generator, count: int):
+    """The built-in's robots (URDF, converted once) and payload, at ``count`` random states:
+    object poses along the trajectory perturbed by a few cm and degrees, the robots assembled
+    on them by inverse kinematics (to 1e-12), random consistent velocities."""
+    from comanip.payload import grasp_poses
+    from comanip.robots.assembly import assemble_robot
+    from comanip.scenario import load_scenario
+    from comanip.scenario.build import _posture, build_payload, build_robot, build_trajectory
+
+    sc = load_scenario(name)
+    robots = tuple(build_robot(r, i) for i, r in enumerate(sc.robots))
+    payload = build_payload(sc.payload)
+    traj = build_trajectory(sc.trajectory)
+    ref = JointModelOfAll(robots, payload)
+    postures = [
+        _posture(rb, spec, i) for i, (rb, spec) in enumerate(zip(robots, sc.robots, strict=True))
+    ]
+    cases = []
+    while len(cases) < count:
+        X, _, _ = traj.evaluate(float(rng.uniform(0.0, sc.scenario.duration)))
+        X = np.array(X, dtype=float)
+        X[:3] += rng.uniform(-0.03, 0.03, 3)
+        X[3:] = (
+            axis_angle(rng.normal(size=3), rng.uniform(0.0, 0.05)) @ X[3:].reshape(3, 3)
+        ).ravel()
+        R = X[3:].reshape(3, 3)
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        targets = grasp_poses(payload, X)
+        qs = [
+            assemble_robot(rb, targets[i], spec.heading + yaw, i, q_arm0=postures[i], tol=1e-12)
+            for i, (rb, spec) in enumerate(zip(robots, sc.robots, strict=True))
+        ]
+        V_o = np.concatenate((rng.normal(scale=0.2, size=3), rng.normal(scale=0.2, size=3)))
+        zeros = [np.zeros(r.n_dof) for r in robots]
+        q_pin, _ = ref.qv(qs, zeros, X, V_o)
+        zetas = []
+        for k, r in enumerate(robots):
+            J = ref.tip_jacobian(q_pin, k)
+            Jp = np.linalg.pinv(J)
+            null = (np.eye(r.n_dof) - Jp @ J) @ rng.normal(scale=0.2, size=r.n_dof)
+            zetas.append(Jp @ ref.object_grasp_velocity(q_pin, k, V_o) + null)
+        cases.append((qs, zetas, X, V_o))
+    return sc, robots, payload, ref, cases
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5_pair", "tiago_pair"])
+def test_builtin_closed_chain_matches_pinocchio_constraint_dynamics(name):
+    """Acceptance 1 on the URDF built-ins: 50 random states, ζ̇, dV_o and f equal Pinocchio's
+    constraintDynamics on one model (free-flyer object, CONTACT_6D welds) to 1e-9."""
+    import importlib.metadata
+
+    try:
+        importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed (comanip[robots])")
+    rng = np.random.default_rng(1101)
+    sc, robots, payload, ref, cases = _scenario_case(name, rng, 50)
+    plant = Plant(robots, payload, gravity=sc.plant.gravity)
+    worst = {"dzeta": 0.0, "dV": 0.0, "f": 0.0, "weld": 0.0}
+    for qs, zetas, X_o, V_o in cases:
+        state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-10)
+        worst["weld"] = max(worst["weld"], float(np.max(np.abs(plant.grasp_residual(state)))))
+        tau = random_torques(robots, rng)
+        acc = plant.forward_dynamics(state, tau)
+        q_pin, v_pin = ref.qv(qs, zetas, X_o, V_o)
+        u = [r.input_matrix() @ t for r, t in zip(robots, tau, strict=True)]
+        dz_ref, dV_ref, F_ref = ref.dynamics(q_pin, v_pin, u, [True] * len(robots))
+        worst["dzeta"] = max(
+            worst["dzeta"], rel_err(np.concatenate(acc.dzeta), np.concatenate(dz_ref))
+        )
+        worst["dV"] = max(worst["dV"], rel_err(acc.dV_o, dV_ref))
+        worst["f"] = max(worst["f"], rel_err(acc.grasp_wrenches, F_ref))
+    print(name, worst)
+    assert worst["dzeta"] < 1e-9 and worst["dV"] < 1e-9 and worst["f"] < 1e-9, worst
