@@ -1,0 +1,89 @@
+"""Benchmark of the 6-DoF plant (comanip.plant.SixDofPlant): µs per dynamics evaluation and per
+RK4 step on the URDF built-ins (ur5_pair, tiago_pair, panda_quad), next to the 4-DoF plant on
+the reference pair.
+
+Each built-in's robots and payload are assembled by inverse kinematics at the start of its
+trajectory (the plant only; no controller) and started at rest. Printed per scenario: N, the
+robots' n_dof, one forward_dynamics call, one RK4 step (4 evaluations) and the simulated-time
+ratio at 1 ms steps. Not a test: run ``python bench/bench_plant_sixdof.py`` (needs the
+``robots`` extra, example-robot-data).
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import timeit
+from collections.abc import Callable
+
+import numpy as np
+
+from comanip.payload import grasp_poses
+from comanip.plant import Plant, PlantState
+from comanip.robots.assembly import assemble_robot
+from comanip.scenario import load_scenario
+from comanip.scenario.build import _posture, build_payload, build_robot, build_trajectory
+
+REPEATS = 3
+DT = 1e-3
+
+
+def best_us_per_call(func: Callable[[], object]) -> float:
+    """Best-of-REPEATS time of one call in µs (timeit.autorange per repeat)."""
+    timer = timeit.Timer(func)
+    number, _ = timer.autorange()
+    return min(timer.repeat(repeat=REPEATS, number=number)) / number * 1e6
+
+
+def builtin_plant(name: str) -> tuple[Plant, PlantState]:
+    """The built-in's plant at the start of its trajectory, at rest."""
+    sc = load_scenario(name)
+    robots = tuple(build_robot(r, i) for i, r in enumerate(sc.robots))
+    payload = build_payload(sc.payload)
+    X, _, _ = build_trajectory(sc.trajectory).evaluate(0.0)
+    R = np.asarray(X[3:]).reshape(3, 3)
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    targets = grasp_poses(payload, X)
+    q = [
+        assemble_robot(rb, targets[i], spec.heading + yaw, i, q_arm0=_posture(rb, spec, i))
+        for i, (rb, spec) in enumerate(zip(robots, sc.robots, strict=True))
+    ]
+    plant = Plant(robots, payload, gravity=sc.plant.gravity)
+    return plant, plant.initial_state(q, X)
+
+
+def report(name: str, plant: Plant, state: PlantState) -> None:
+    """Print one row: µs per forward_dynamics and per RK4 step at rest, zero torques."""
+    tau = [np.zeros(r.n_dof) for r in plant.robots]
+    fd = best_us_per_call(lambda: plant.forward_dynamics(state, tau))
+    rk4 = best_us_per_call(lambda: plant.step(state, tau, DT))
+    dofs = ",".join(str(r.n_dof) for r in plant.robots)
+    print(
+        f"{name:>12} {plant.n_robots:>2} {dofs:>12} {fd:>20.1f} {rk4:>12.1f} "
+        f"{DT * 1e6 / rk4:>16.2f}"
+    )
+
+
+def main() -> None:
+    print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
+    print(
+        f"{'scenario':>12} {'N':>2} {'n_dof':>12} {'forward_dynamics µs':>20} {'RK4 step µs':>12} "
+        f"{'RK4 x real time':>16}"
+    )
+    for name in ("brahmi2013", "ur5_pair", "tiago_pair", "panda_quad"):
+        if name == "brahmi2013":
+            from comanip.payload import brahmi2013_payload
+            from comanip.robots import assemble, li_ge_wang_2008
+
+            robots = (li_ge_wang_2008("robot1"), li_ge_wang_2008("robot2"))
+            payload = brahmi2013_payload()
+            X4 = np.array([1.0, 1.1, 1.0, 0.0])
+            plant = Plant(robots, payload)
+            state = plant.initial_state(assemble(robots, payload, X4, [np.pi / 2] * 2), X4)
+        else:
+            plant, state = builtin_plant(name)
+        report(name, plant, state)
+
+
+if __name__ == "__main__":
+    main()
