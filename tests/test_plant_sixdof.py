@@ -728,3 +728,25 @@ def test_builtin_closed_chain_matches_pinocchio_constraint_dynamics(name):
         worst["f"] = max(worst["f"], rel_err(acc.grasp_wrenches, F_ref))
     print(name, worst)
     assert worst["dzeta"] < 1e-9 and worst["dV"] < 1e-9 and worst["f"] < 1e-9, worst
+
+
+def test_plants_survive_pickle_and_deepcopy():
+    """Plant.__new__ dispatches on the payload; copy and pickle (which call it bare) still give
+    the same class and the same dynamics, for the 6-DoF and the 4-DoF plant."""
+    import copy
+    import pickle
+
+    from comanip.payload import brahmi2013_payload
+
+    rng = np.random.default_rng(29)
+    robots, payload, qs, zetas, X_o, V_o, _ = consistent_case(("ur5_like", "ur5_like"), rng)
+    plant = Plant(robots, payload)
+    state = plant.initial_state(qs, X_o, zetas, V_o, tolerance=1e-12)
+    tau = random_torques(robots, rng)
+    for other in (pickle.loads(pickle.dumps(plant)), copy.deepcopy(plant)):
+        assert type(other) is SixDofPlant
+        a, b = plant.forward_dynamics(state, tau), other.forward_dynamics(state, tau)
+        assert np.array_equal(a.dV_o, b.dV_o) and np.array_equal(a.grasp_wrenches, b.grasp_wrenches)
+    four = Plant((li_ge_wang_2008("a"), li_ge_wang_2008("b")), brahmi2013_payload())
+    assert type(pickle.loads(pickle.dumps(four))) is Plant
+    assert type(copy.deepcopy(four)) is Plant

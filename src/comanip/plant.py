@@ -408,14 +408,11 @@ class Plant:
         If the number of robots differs from the number of grasps or an option is out of range.
     """
 
-    def __new__(
-        cls,
-        robots: Sequence[MobileManipulator],
-        payload: Payload,
-        **options: Any,
-    ) -> Plant:
+    def __new__(cls, *args: Any, **options: Any) -> Plant:
         """``Plant(robots, payload)`` with ``payload.task_dim == 6`` builds a
-        :class:`SixDofPlant` (same interface, 6-D object and rigid grasps)."""
+        :class:`SixDofPlant` (same interface, 6-D object and rigid grasps). Arguments are
+        optional here so that copy and pickle (which call ``__new__`` bare) still work."""
+        payload = args[1] if len(args) > 1 else options.get("payload")
         if cls is Plant and getattr(payload, "task_dim", 4) == 6:
             return super().__new__(SixDofPlant)
         return super().__new__(cls)
