@@ -750,3 +750,71 @@ def test_plants_survive_pickle_and_deepcopy():
     four = Plant((li_ge_wang_2008("a"), li_ge_wang_2008("b")), brahmi2013_payload())
     assert type(pickle.loads(pickle.dumps(four))) is Plant
     assert type(copy.deepcopy(four)) is Plant
+
+
+class _HoldController:
+    """Constant torques (a static hold computed once from the plant's inverse dynamics): the
+    run loop's plumbing for the 6-D plant, not a controller under test."""
+
+    def __init__(self, tau, k: int, n_robots: int) -> None:
+        self._tau = tuple(np.asarray(t, dtype=float) for t in tau)
+        self._k, self._n = k, n_robots
+
+    @property
+    def period(self) -> float:
+        return 1e-3
+
+    def reset(self, measurement) -> None:
+        assert measurement.X_o.shape == (12,) and measurement.V_o.shape == (6,)
+
+    def step(self, t, measurement):
+        from comanip.signals import Command
+
+        return Command(self._tau)
+
+    def diagnostics(self, power_flows: bool = True):
+        from comanip.signals import ControllerDiagnostics
+
+        return ControllerDiagnostics(
+            np.zeros(13),
+            (),
+            np.zeros(self._k),
+            np.zeros((self._n, self._k)),
+            np.zeros((self._n, self._k)),
+            (),
+        )
+
+
+def test_the_run_loop_records_the_6d_plant():
+    """comanip.sim.simulate on the 6-DoF plant (static hold, 30 ms): 12-number poses and 6-D
+    twists, (N, 6) grasp wrenches and residuals recorded; the recorded wrenches are the
+    equal-share hold (zero internal part) and the welds stay closed; metrics are computed."""
+    from comanip.results import compute_metrics
+    from comanip.sim import RunSettings, simulate
+    from comanip.trajectories import Hold
+
+    rng = np.random.default_rng(31)
+    robots, payload, qs, _, X_o, _, _ = consistent_case(("ur5_like", "tiago_like"), rng)
+    plant = Plant(robots, payload)
+    state = plant.initial_state(qs, X_o, tolerance=1e-12)
+    tau = _hold_torques(plant, state)
+    result = simulate(
+        plant,
+        _HoldController(tau, 6, 2),
+        Hold(X_o),
+        RunSettings(n_steps=30, control_period=1e-3),
+        state,
+        payload=payload,
+        progress=False,
+    )
+    assert result.success, result.message
+    assert result.task_dim == 6
+    assert result.X_o.shape[1] == 12 and result.V_o.shape[1] == 6
+    assert np.max(np.abs(result.X_o - X_o)) < 1e-10
+    assert np.max(np.abs(result.grasp_residual)) < 1e-10
+    m = payload.inertia.mass
+    share = load_distribution(payload, X_o) @ np.array([0, 0, m * GRAVITY, 0, 0, 0])
+    assert np.max(np.abs(result.grasp_wrenches[-1].ravel() - share)) < 1e-8
+    assert np.max(np.abs(result.internal_wrenches[-1])) < 1e-8
+    metrics = compute_metrics(result)
+    assert metrics["error"]["rx"]["max_abs"] < 1e-10
