@@ -85,7 +85,7 @@ MAX_ROBOTS = 64
 built (building and assembling thousands would take many seconds)."""
 
 MAX_JOINTS = 32
-"""Most arm joints of an explicitly described robot."""
+"""Most arm joints of an explicitly described robot (or of a chain read from a URDF)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -109,7 +109,15 @@ def _inertia(mass: float, com: tuple[float, ...], inertia: Any, path: str) -> Ri
 def _explicit_robot(name: str, d: DescriptionSpec, path: str) -> MobileManipulator:
     platform = _platform(d.platform, f"{path}.platform")
     joints = tuple(
-        Joint(j.name, JointType(j.kind), np.array(j.axis), _transform(j.origin), j.torque_limit)
+        Joint(
+            j.name,
+            JointType(j.kind),
+            np.array(j.axis),
+            _transform(j.origin),
+            j.torque_limit,
+            j.lower,
+            j.upper,
+        )
         for j in d.joints
     )
     links = tuple(
@@ -147,7 +155,17 @@ def _urdf_robot(name: str, spec: RobotSpec, path: str) -> MobileManipulator:
                 platform = PRESETS["li_ge_wang_2008"]("platform").platform
             mount = _transform(spec.mount) if spec.mount is not None else Transform()
     except ConfigError as exc:
-        raise ConfigError(f"{path}.urdf: {exc}") from None
+        text = str(exc)
+        # A bad link name is the fault of that key; anything else of the file's.
+        key = "" if text.startswith(("base_link:", "tip_link:")) else "urdf: "
+        if key:
+            text = text.removeprefix("urdf: ")
+        raise ConfigError(f"{path}.{key}{text}") from None
+    if arm.arm.n_joints > MAX_JOINTS:
+        raise ConfigError(
+            f"{path}.urdf: the chain {spec.base_link!r} to {spec.tip_link!r} has "
+            f"{arm.arm.n_joints} joints; at most {MAX_JOINTS} are allowed"
+        )
     return MobileManipulator(name, platform, arm.arm, mount)
 
 
@@ -446,12 +464,8 @@ def _check_plant_options(
     sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload
 ) -> None:
     """The plant's own option checks, made here without building it (no Pinocchio), so that
-    ``comanip validate`` refuses what the plant would."""
-    if payload.task_dim != 4:
-        raise ConfigError(
-            f"payload.task_dim: {payload.task_dim}: the plant implements only the 4-DoF task "
-            "(x, y, z, yaw); the 6-DoF payload is not available"
-        )
+    ``comanip validate`` refuses what the plant would. (The task dimension is the plant's own
+    check: a plant without the 6-DoF payload refuses it when built, see :func:`build_plant`.)"""
     if len(robots) != payload.n_grasps:
         raise ConfigError(
             f"plant: robots: {len(robots)} given but the payload has {payload.n_grasps} grasps; "
