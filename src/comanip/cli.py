@@ -7,6 +7,7 @@ Commands::
     comanip validate FILE [--set key=value ...]
     comanip plot RESULT_DIR
     comanip compare SCENARIO [--controllers paper,zhu,fixed,oracle,pd] [--out DIR] [--set ...]
+    comanip sweep STUDY_OR_FILE [--out DIR] [--workers N | --scheduler ADDRESS] [--limit N]
 
 Global options (before or after the command): ``--debug`` shows tracebacks, ``--quiet`` hides the
 progress bar and notes.
@@ -106,6 +107,17 @@ def _formats(text: str) -> tuple[str, ...]:
     return fmts
 
 
+def _count(text: str) -> int:
+    """A count argument: an integer >= 0."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return n
+
+
 def _parser() -> _Parser:
     common = _common()
     parser = _Parser(
@@ -143,7 +155,9 @@ def _parser() -> _Parser:
     run.add_argument("--no-plots", action="store_true", help="do not write figures")
     run.add_argument("--formats", **_FORMATS)
 
-    sub.add_parser("list", parents=[common], help="list built-in scenarios and controllers")
+    sub.add_parser(
+        "list", parents=[common], help="list built-in scenarios, studies and controllers"
+    )
 
     val = sub.add_parser(
         "validate", parents=[common, sets], help="check a scenario file (and its start pose)"
@@ -175,6 +189,33 @@ def _parser() -> _Parser:
     )
     cmp_.add_argument("--no-plots", action="store_true", help="no overlay figure")
     cmp_.add_argument("--formats", **_FORMATS)
+
+    swp = sub.add_parser(
+        "sweep",
+        parents=[common, sets],
+        help="run a study: many runs over grid and random axes, on Dask (docs/robustness.md)",
+    )
+    swp.add_argument("study", metavar="STUDY_OR_FILE", help="built-in study name or TOML file")
+    swp.add_argument(
+        "--out", metavar="DIR", help="output directory (default: results/<study name>)"
+    )
+    swp.add_argument(
+        "--workers",
+        type=_count,
+        metavar="N",
+        help="worker processes of a local Dask cluster (default: one per core; 0: run serially "
+        "in this process, without Dask)",
+    )
+    swp.add_argument(
+        "--scheduler", metavar="ADDRESS", help="use the existing Dask scheduler at ADDRESS"
+    )
+    swp.add_argument(
+        "--limit",
+        type=_count,
+        metavar="N",
+        help="run only N runs, a seeded subset of the study (a larger N runs a superset)",
+    )
+    swp.add_argument("--no-plots", action="store_true", help="do not write figures")
 
     schema = sub.add_parser(
         "schema", parents=[common], help="print the JSON Schema of scenario files (for editors)"
@@ -400,6 +441,13 @@ def _cmd_list(ctx: _Context) -> int:
     w = max((len(n) for n in scen), default=0)
     for name, desc in scen.items():
         print(f"  {name.ljust(w)}  {desc}", file=ctx.out)
+    from comanip.study.expand import builtin_studies
+
+    studies = builtin_studies()
+    print("Studies:", file=ctx.out)
+    w = max((len(n) for n in studies), default=0)
+    for name, desc in studies.items():
+        print(f"  {name.ljust(w)}  {desc}", file=ctx.out)
     print("Controllers:", file=ctx.out)
     descriptions = getattr(control, "CONTROLLER_DESCRIPTIONS", {})
     names = sorted(control.CONTROLLERS)
@@ -524,6 +572,44 @@ def _cmd_compare(ctx: _Context) -> int:
     return EXIT_DIVERGED if EXIT_DIVERGED in codes else EXIT_OK
 
 
+def _cmd_sweep(ctx: _Context) -> int:
+    import os
+
+    from comanip.study import sweep
+
+    a = ctx.args
+    if a.scheduler is not None and a.workers is not None:
+        raise ConfigError("--workers: not used with --scheduler (the cluster has its workers)")
+    if a.limit == 0:
+        raise ConfigError("--limit: expected an integer >= 1, got 0")
+    workers = a.workers if a.workers is not None else (os.cpu_count() or 1)
+    report = sweep(
+        a.study,
+        overrides=a.sets,
+        out=Path(a.out) if a.out else None,
+        workers=workers,
+        scheduler=a.scheduler,
+        limit=a.limit,
+        plots=not a.no_plots,
+        progress=not ctx.quiet,
+        progress_file=ctx.err,
+    )
+    st = report.stats
+    rate = st.n_executed / st.wall_time_s if st.n_executed and st.wall_time_s > 0 else 0.0
+    statuses = ", ".join(f"{n} {s}" for s, n in sorted(report.statuses.items()))
+    print(
+        f"{report.plan.label}: {st.n_runs} runs ({statuses}); {st.n_cached} from the cache, "
+        f"{st.n_executed} run on {st.backend} in {st.wall_time_s:.1f} s ({rate:.2f} runs/s)",
+        file=ctx.out,
+    )
+    figs = f", {len(report.figures)} figures in {report.out / 'figures'}" if report.figures else ""
+    print(
+        f"wrote {report.out}: runs.parquet, runs.csv, study.resolved.toml, cache/{figs}",
+        file=ctx.out,
+    )
+    return EXIT_OK
+
+
 def _cmd_schema(ctx: _Context) -> int:
     import json
 
@@ -577,6 +663,7 @@ _COMMANDS = {
     "validate": _cmd_validate,
     "plot": _cmd_plot,
     "compare": _cmd_compare,
+    "sweep": _cmd_sweep,
     "schema": _cmd_schema,
     "replay": _cmd_replay,
     "animate": _cmd_animate,

@@ -1,0 +1,345 @@
+"""Running a study's runs: one run in a worker, the cache of finished runs, the executors.
+
+* :func:`execute_run` runs one resolved scenario through the project's own pipe
+  (:func:`comanip.scenario.run.run_scenario`: no figures, no files) and returns its row: the
+  run's index, key and seed, the axes' values, the status, the wall time and every scalar metric
+  of :func:`comanip.results.compute_metrics` flattened to dotted names. A run that diverges or
+  fails is a row with its status (``comanip.status.RunStatus`` values); an exception the run
+  raises (a start pose the build refuses, a bug) is a row with status ``error`` and its message,
+  not cached, so a rerun tries it again.
+* :class:`RunCache` keeps one small JSON file per finished run, named by its run key and written
+  atomically (a temporary file renamed into place), so an interrupted or extended study only
+  runs what is missing.
+* :func:`run_study` runs the missing runs serially (``workers=0``), on a new Dask
+  ``LocalCluster`` (one single-threaded worker process each) or on an existing scheduler, with a
+  progress bar over completed runs. Dask reschedules a task whose worker died (and ``retries``
+  covers a task that raised inside Dask's machinery); the rows are written by the client, as
+  they arrive, so a row is never lost or written twice.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
+
+from comanip.errors import ConfigError
+from comanip.study.expand import Run
+
+if TYPE_CHECKING:
+    from comanip.sim import StopRequest
+
+__all__ = [
+    "ERROR_STATUS",
+    "RunCache",
+    "StudyRunStats",
+    "execute_run",
+    "flatten_metrics",
+    "require",
+    "run_study",
+]
+
+ERROR_STATUS = "error"
+"""The status of a run that raised instead of ending with a RunStatus."""
+
+# Metrics that are not scalar measures of the run (kept elsewhere in the row, or not at all).
+_NOT_METRICS = ("status", "success", "message", "wall_time_s", "controller", "scenario", "events")
+
+# How many times Dask may resubmit a task that failed in its machinery (a worker lost is
+# rescheduled by the scheduler on its own, up to distributed.scheduler.allowed-failures times).
+TASK_RETRIES = 2
+
+
+def require(dask: bool) -> None:
+    """Refuse a study when its dependencies are missing (the ``study`` extra).
+
+    Raises
+    ------
+    ConfigError
+        Naming what is missing and ``pip install 'comanip[study]'``.
+    """
+    import importlib.util
+
+    needed = ["pyarrow"] + (["dask", "distributed"] if dask else [])
+    missing = [m for m in needed if importlib.util.find_spec(m) is None]
+    if missing:
+        raise ConfigError(
+            f"comanip sweep needs {', '.join(missing)}: install the study extra with "
+            "pip install 'comanip[study]'"
+        )
+
+
+def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """The scalar metrics of a run as ``{dotted.name: value}``: nested tables joined with
+    ``.``, arrays indexed (``peak_abs_torque[0][2]``), the events counted (``n_events``)."""
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, Mapping):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        elif isinstance(value, list | tuple):
+            for k, v in enumerate(value):
+                walk(f"{prefix}[{k}]", v)
+        elif value is None or isinstance(value, bool | int | float | str):
+            out[prefix] = value
+
+    walk("", {k: v for k, v in metrics.items() if k not in _NOT_METRICS})
+    out["n_events"] = len(metrics.get("events") or [])
+    return out
+
+
+def execute_run(run: Run, stop: StopRequest | None = None) -> dict[str, Any]:
+    """Run one resolved scenario and return its row (module docstring). Runs in a worker.
+
+    ``stop`` (serial runs only) is polled by the loop every control step."""
+    from comanip.scenario import build, parse_scenario
+    from comanip.scenario.run import run_scenario
+
+    wall0 = time.perf_counter()
+    row: dict[str, Any] = {"index": run.index, "run_key": run.key, "seed": run.seed}
+    row.update({k: v for k, v in run.axes})
+    try:
+        result = run_scenario(build(parse_scenario(run.scenario)), stop=stop, progress=False)
+        metrics = result.metrics()
+        row["controller"] = metrics["controller"]
+        row["status"] = metrics["status"]
+        row["message"] = metrics["message"]
+        row.update(flatten_metrics(metrics))
+    except Exception as exc:  # a run's failure is a row, never the study's end
+        row["controller"] = str(run.scenario.get("controller", {}).get("name", ""))
+        row["status"] = ERROR_STATUS
+        row["message"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    row["wall_time_s"] = time.perf_counter() - wall0
+    return row
+
+
+class RunCache:
+    """One JSON file per finished run, ``DIR/<run key>.json`` (module docstring)."""
+
+    def __init__(self, directory: str | os.PathLike[str]) -> None:
+        self.directory = Path(directory)
+
+    def path(self, key: str) -> Path:
+        """The file of the run with ``key``."""
+        return self.directory / f"{key}.json"
+
+    def get(self, key: str) -> dict[str, Any] | None:
+        """The cached row of ``key``, or None (a missing or unreadable file is a miss)."""
+        try:
+            row = json.loads(self.path(key).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return row if isinstance(row, dict) and row.get("run_key") == key else None
+
+    def put(self, row: Mapping[str, Any]) -> None:
+        """Store a row atomically (readers see the whole file or none)."""
+        self.directory.mkdir(parents=True, exist_ok=True)
+        key = str(row["run_key"])
+        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}-", suffix=".tmp", dir=self.directory)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                json.dump(dict(row), fh, allow_nan=True, sort_keys=True)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, self.path(key))
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+
+
+@dataclass
+class StudyRunStats:
+    """What :func:`run_study` did.
+
+    Attributes
+    ----------
+    n_runs : int
+        Runs asked for.
+    n_cached : int
+        Of them, found in the cache (not run).
+    n_executed : int
+        Runs executed now (rows that arrived from an executor).
+    wall_time_s : float
+        Wall time of the execution (not of the cached part).
+    backend : str
+        ``serial``, ``local:N`` or ``scheduler:ADDRESS``.
+    """
+
+    n_runs: int = 0
+    n_cached: int = 0
+    n_executed: int = 0
+    wall_time_s: float = 0.0
+    backend: str = "serial"
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+
+OnRow = Callable[[dict[str, Any], Any], None]
+"""Called with every new row and the Dask client (None when serial), after it is cached."""
+
+
+def _progress(total: int, initial: int, enabled: bool, stream: TextIO | None) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="run",
+        desc="sweep",
+        disable=not enabled,
+        file=stream,
+        dynamic_ncols=True,
+    )
+
+
+def _serial(missing: Sequence[Run]) -> Iterator[dict[str, Any]]:
+    from comanip.interrupts import Interrupted, stop_on_signals
+    from comanip.sim import StopRequest
+
+    for run in missing:
+        # A Ctrl-C / SIGTERM inside a run ends it at a control step; its partial row is not a
+        # result: the study stops there, the finished rows kept in the cache.
+        with stop_on_signals(StopRequest()) as stop:
+            row = execute_run(run, stop)
+        if stop.signal is not None or row.get("status") == "interrupted":
+            raise Interrupted(stop.signal if stop.signal is not None else 2)
+        yield row
+
+
+@contextlib.contextmanager
+def _client(workers: int, scheduler: str | None) -> Iterator[tuple[Any, str]]:
+    import logging
+
+    import distributed
+
+    dist: Any = distributed  # untyped package
+
+    if scheduler is not None:
+        try:
+            client = dist.Client(scheduler, set_as_default=False, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+        try:
+            yield client, f"scheduler:{scheduler}"
+        finally:
+            client.close()
+        return
+    cluster = dist.LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,  # no fixed port: other studies may run on the same machine
+        silence_logs=logging.ERROR,
+    )
+    try:
+        client = dist.Client(cluster, set_as_default=False)
+        try:
+            yield client, f"local:{workers}"
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def _dask(missing: Sequence[Run], client: Any) -> Iterator[dict[str, Any]]:
+    import distributed
+
+    as_completed: Any = distributed.as_completed
+
+    futures = [
+        client.submit(
+            execute_run, run, key=f"comanip-run-{run.key}", pure=False, retries=TASK_RETRIES
+        )
+        for run in missing
+    ]
+    try:
+        for future in as_completed(futures, loop=client.loop):
+            yield future.result()
+    finally:
+        for f in futures:
+            f.release()
+
+
+def run_study(
+    runs: Sequence[Run],
+    cache: RunCache,
+    *,
+    workers: int = 0,
+    scheduler: str | None = None,
+    progress: bool = False,
+    progress_file: TextIO | None = None,
+    on_row: OnRow | None = None,
+) -> StudyRunStats:
+    """Run what is missing of ``runs`` and return every row, in index order.
+
+    Parameters
+    ----------
+    runs : sequence of Run
+    cache : RunCache
+        Rows found there are not run again; new rows are stored there as they arrive.
+    workers : int
+        0: serially in this process, no Dask; N > 0: a LocalCluster of N worker processes.
+    scheduler : str, optional
+        The address of an existing Dask scheduler (``workers`` is then not used).
+    progress, progress_file
+        A tqdm bar over completed runs.
+    on_row : callable, optional
+        Called with every new row (and the Dask client) after it is cached.
+
+    Returns
+    -------
+    StudyRunStats
+        With ``rows`` sorted by ``index``; every run has exactly one row.
+    """
+    stats = StudyRunStats(n_runs=len(runs))
+    rows: dict[int, dict[str, Any]] = {}
+    missing: list[Run] = []
+    for run in runs:
+        row = cache.get(run.key)
+        if row is not None:
+            # The same computation under another index (an extended study): relabel it.
+            row.update(index=run.index, seed=run.seed, **{k: v for k, v in run.axes})
+            rows[run.index] = row
+        else:
+            missing.append(run)
+    stats.n_cached = len(rows)
+    by_key = {run.key: run for run in missing}
+    bar = _progress(len(runs), len(rows), progress, progress_file)
+    wall0 = time.perf_counter()
+    try:
+        with contextlib.ExitStack() as stack:
+            client = None
+            if missing and (workers > 0 or scheduler is not None):
+                client, stats.backend = stack.enter_context(_client(workers, scheduler))
+                stream: Iterator[dict[str, Any]] = _dask(missing, client)
+            else:
+                stream = _serial(missing)
+            for row in stream:
+                run = by_key[str(row["run_key"])]
+                if run.index in rows:  # cannot happen: one future per run; never twice
+                    continue
+                if row["status"] != ERROR_STATUS:
+                    cache.put(row)
+                rows[run.index] = row
+                stats.n_executed += 1
+                bar.update(1)
+                if on_row is not None:
+                    on_row(row, client)
+    finally:
+        stats.wall_time_s = time.perf_counter() - wall0
+        bar.close()
+    stats.rows = [rows[i] for i in sorted(rows)]
+    return stats
+
+
+def finite(x: Any) -> bool:
+    """Whether ``x`` is a finite number."""
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
