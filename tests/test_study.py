@@ -443,3 +443,36 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_row(tmp_path: Path) -
     assert [r["index"] for r in stats.rows] == list(range(12))
     assert stats.n_executed == 12 and all(r["status"] == "completed" for r in stats.rows)
     assert len(list((tmp_path / "cache").glob("*.json"))) == 12
+
+
+def test_the_format_reference_in_the_docs_is_current() -> None:
+    from comanip.study.model import study_reference
+
+    text = (Path(__file__).parents[1] / "docs" / "robustness.md").read_text(encoding="utf-8")
+    body = text.split("<!-- study-reference:begin")[1].split("-->", 1)[1]
+    body = body.split("<!-- study-reference:end -->")[0]
+    assert body.strip() == study_reference().strip()
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_cli_sweep_with_130_and_a_rerun_does_only_the_rest(
+    tmp_path: Path,
+) -> None:
+    import time
+
+    path = _write(tmp_path, TINY.replace("duration = 0.02", "duration = 0.1"))
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "comanip", "--quiet", "sweep", str(path), "--workers", "0"]
+    proc = subprocess.Popen([*cmd, "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120.0
+    while len(list((out / "cache").glob("*.json"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["comanip: interrupted by SIGINT"]
+    done = len(list((out / "cache").glob("*.json")))
+    assert 2 <= done < 8
+    plan = plan_study(path)
+    stats = run_study(plan.runs, RunCache(out / "cache"))
+    assert stats.n_cached == done and stats.n_executed == 8 - done

@@ -65,6 +65,7 @@ __all__ = [
     "StudySpec",
     "UniformAxis",
     "parse_study",
+    "study_reference",
 ]
 
 DISTRIBUTIONS = ("choice", "loguniform", "normal", "uniform")
@@ -89,7 +90,7 @@ class AxisValue(Kind):
     ``--set`` value can be; the scenario model checks it against the key's own kind)."""
 
     def describe(self) -> str:
-        return "a finite number, a string or true/false"
+        return "a scalar: a finite number, string or boolean"
 
     def check(self, value: object) -> Any:
         if isinstance(value, bool | str):
@@ -207,7 +208,7 @@ class UniformAxis(Section):
     """A random axis drawn uniformly in [low, high] (integers with ``integer = true``)."""
 
     key: Annotated[str, _KEY, _doc("dotted scenario key")]
-    distribution: Literal["uniform"]
+    distribution: Annotated[Literal["uniform"], _doc("the distribution")]
     low: Annotated[float, _FINITE, _doc("lower end")]
     high: Annotated[float, _FINITE, _doc("upper end (> low)")]
     integer: Annotated[
@@ -229,7 +230,7 @@ class LogUniformAxis(Section):
     """A random axis whose logarithm is uniform in [log low, log high] (0 < low < high)."""
 
     key: Annotated[str, _KEY, _doc("dotted scenario key")]
-    distribution: Literal["loguniform"]
+    distribution: Annotated[Literal["loguniform"], _doc("the distribution")]
     low: Annotated[float, Real(gt=0.0, le=1e18), _doc("lower end (> 0)")]
     high: Annotated[float, Real(gt=0.0, le=1e18), _doc("upper end (> low)")]
 
@@ -246,7 +247,7 @@ class NormalAxis(Section):
     """A random axis drawn from a normal distribution N(mean, std²)."""
 
     key: Annotated[str, _KEY, _doc("dotted scenario key")]
-    distribution: Literal["normal"]
+    distribution: Annotated[Literal["normal"], _doc("the distribution")]
     mean: Annotated[float, _FINITE, _doc("mean")]
     std: Annotated[float, Real(gt=0.0, le=1e18), _doc("standard deviation (> 0)")]
 
@@ -255,7 +256,7 @@ class ChoiceAxis(Section):
     """A random axis drawn uniformly among ``values``."""
 
     key: Annotated[str, _KEY, _doc("dotted scenario key")]
-    distribution: Literal["choice"]
+    distribution: Annotated[Literal["choice"], _doc("the distribution")]
     values: Annotated[tuple[Any, ...], _VALUES, _doc("the values to choose from")]
 
     @model_validator(mode="after")
@@ -337,3 +338,29 @@ def parse_study(raw: Any, label: str = "") -> Study:
         return _ADAPTER.validate_python(raw)
     except ValidationError as exc:
         raise ConfigError(f"{prefix}{config_error(exc, raw, Study)}") from None
+
+
+def study_reference() -> str:
+    """The key reference of the study format as Markdown tables, generated from the models
+    (``docs/robustness.md`` includes it; a test checks that it is current)."""
+    from comanip.config.kinds import field_docs
+
+    sections: list[tuple[str, type[Any]]] = [
+        ("[study]", StudySpec),
+        ("[[grid]]", GridAxis),
+        ("[random]", RandomSpec),
+        *(
+            (f'[[random.axes]] distribution = "{cls.__name__[:-4].lower()}"', cls)
+            for cls in (UniformAxis, LogUniformAxis, NormalAxis, ChoiceAxis)
+        ),
+        ("[figures]", FiguresSpec),
+    ]
+    out: list[str] = []
+    for title, cls in sections:
+        out += [f"#### `{title}`", "", "| key | allowed | default | meaning |", "|---|---|---|---|"]
+        for key, allowed, default, doc in field_docs(cls):
+            plain = default in ("required", "optional")
+            cells = [f"`{key}`", allowed, default if plain else f"`{default}`", doc]
+            out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        out.append("")
+    return "\n".join(out)
