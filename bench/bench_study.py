@@ -32,8 +32,10 @@ def main() -> None:
     a = ap.parse_args()
     sets = [f"scenario.duration={a.duration!r}"] if a.duration is not None else []
     tables = {}
-    print(f"study {a.study}, limit {a.limit}, duration override {a.duration}, "
-          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"study {a.study}, limit {a.limit}, duration override {a.duration}, "
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+    )
     for w in (int(x) for x in a.workers.split(",")):
         out = Path(tempfile.mkdtemp(prefix="bench-study-"))
         t0 = time.perf_counter()

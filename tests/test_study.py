@@ -278,6 +278,21 @@ def test_a_diverged_run_is_a_row_and_the_divergence_map_shows_it(tmp_path: Path)
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
 
 
+def test_a_run_the_controller_refuses_is_a_cached_row(tmp_path: Path) -> None:
+    text = TINY.replace('controllers = ["paper", "pd"]', 'controllers = ["paper"]').replace(
+        "[random]", '[[grid]]\nkey = "noise.X_o"\nvalues = [0.0, 0.05]\n\n[random]'
+    )
+    path = _write(tmp_path, text)
+    report = sweep(path, out=tmp_path / "o", plots=False)
+    for row in report.stats.rows:  # 5 cm of noise on the measured object: not a start it takes
+        if row["noise.X_o"] == 0.05:
+            assert row["status"] == "refused" and "start_tolerance" in row["message"], row
+        else:
+            assert row["status"] == "completed"
+    again = sweep(path, out=tmp_path / "o", plots=False)
+    assert again.stats.n_cached == 8 and again.stats.n_executed == 0
+
+
 def test_parquet_and_csv_round_trip_to_the_same_table(tmp_path: Path) -> None:
     report = sweep(_write(tmp_path), out=tmp_path / "o", plots=False)
     parquet = read_parquet(tmp_path / "o" / "runs.parquet")

@@ -4,9 +4,10 @@
   (:func:`comanip.scenario.run.run_scenario`: no figures, no files) and returns its row: the
   run's index, key and seed, the axes' values, the status, the wall time and every scalar metric
   of :func:`comanip.results.compute_metrics` flattened to dotted names. A run that diverges or
-  fails is a row with its status (``comanip.status.RunStatus`` values); an exception the run
-  raises (a start pose the build refuses, a bug) is a row with status ``error`` and its message,
-  not cached, so a rerun tries it again.
+  fails is a row with its status (``comanip.status.RunStatus`` values); a run comanip refuses on
+  purpose (a :class:`~comanip.errors.ComanipError` from the build or the controller's reset) is
+  a row with status ``refused`` and the message; any other exception (a bug) is a row with
+  status ``error``, not cached, so a rerun tries it again.
 * :class:`RunCache` keeps one small JSON file per finished run, named by its run key and written
   atomically (a temporary file renamed into place), so an interrupted or extended study only
   runs what is missing.
@@ -30,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
-from comanip.errors import ConfigError
+from comanip.errors import ComanipError, ConfigError
 from comanip.study.expand import Run
 
 if TYPE_CHECKING:
@@ -38,6 +39,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ERROR_STATUS",
+    "REFUSED_STATUS",
     "RunCache",
     "StudyRunStats",
     "execute_run",
@@ -47,7 +49,13 @@ __all__ = [
 ]
 
 ERROR_STATUS = "error"
-"""The status of a run that raised instead of ending with a RunStatus."""
+"""The status of a run that raised an unexpected exception (a bug, a lost resource): not cached,
+so the next sweep tries it again."""
+
+REFUSED_STATUS = "refused"
+"""The status of a run that comanip refused on purpose (a :class:`~comanip.errors.ComanipError`
+while building or starting it, e.g. a start pose the build cannot reach or start measurements
+the controller's reset refuses): a property of the run, cached like any other status."""
 
 # Metrics that are not scalar measures of the run (kept elsewhere in the row, or not at all).
 _NOT_METRICS = ("status", "success", "message", "wall_time_s", "controller", "scenario", "events")
@@ -115,7 +123,7 @@ def execute_run(run: Run, stop: StopRequest | None = None) -> dict[str, Any]:
         row.update(flatten_metrics(metrics))
     except Exception as exc:  # a run's failure is a row, never the study's end
         row["controller"] = str(run.scenario.get("controller", {}).get("name", ""))
-        row["status"] = ERROR_STATUS
+        row["status"] = REFUSED_STATUS if isinstance(exc, ComanipError) else ERROR_STATUS
         row["message"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
     row["wall_time_s"] = time.perf_counter() - wall0
     return row
