@@ -84,6 +84,7 @@ def plot_study(
     list of Path
     """
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -105,7 +106,7 @@ def plot_study(
         labels, group = _groups(x, numeric, grid)
         positions = np.asarray(labels, dtype=float) if numeric else np.arange(len(labels))
         fig, (top, bottom) = plt.subplots(
-            2, 1, figsize=(7.0, 6.0), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+            2, 1, figsize=(9.0, 6.0), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
         )
         for k, name in enumerate(controllers):
             color = f"C{k}"
@@ -127,16 +128,19 @@ def plot_study(
         top.set_yscale("log")
         top.set_ylabel(metric)
         top.set_title(f"{metric} against {key}" + ("" if grid else " (binned random axis)"))
-        top.legend(fontsize=7, ncol=max(1, len(controllers)), loc="best")
+        top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         top.grid(True, which="both", alpha=0.3)
         bottom.set_ylabel("not completed")
         bottom.set_ylim(-0.05, 1.05)
         bottom.set_xlabel(key)
         bottom.grid(True, alpha=0.3)
-        if numeric and min(positions) > 0 and max(positions) / min(positions) > 50:
+        if numeric and min(positions) > 0 and max(positions) / min(positions) > 10:
             bottom.set_xscale("log")
         if not numeric:
             bottom.set_xticks(positions, [str(v) for v in labels])
+        elif grid:  # the grid's own values as ticks (a log axis would show powers of ten)
+            bottom.set_xticks(positions, [f"{v:g}" for v in labels])
+            bottom.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         fig.tight_layout()
         path = directory / f"quantiles_{_slug(key)}.png"
         fig.savefig(path, dpi=110)
