@@ -262,18 +262,31 @@ def _dask(missing: Sequence[Run], client: Any) -> Iterator[dict[str, Any]]:
 
     as_completed: Any = distributed.as_completed
 
-    futures = [
+    futures = {
         client.submit(
             execute_run, run, key=f"comanip-run-{run.key}", pure=False, retries=TASK_RETRIES
-        )
+        ): run
         for run in missing
-    ]
+    }
     try:
-        for future in as_completed(futures, loop=client.loop):
-            yield future.result()
+        for future in as_completed(list(futures), loop=client.loop):
+            try:
+                yield future.result()
+            except Exception as exc:
+                # The task itself failed (its workers died allowed-failures times: KilledWorker;
+                # the row could not be sent back): an error row, not cached, tried again later.
+                yield _error_row(futures[future], exc)
     finally:
         for f in futures:
             f.release()
+
+
+def _error_row(run: Run, exc: BaseException) -> dict[str, Any]:
+    row: dict[str, Any] = {"index": run.index, "run_key": run.key, "seed": run.seed}
+    row.update({k: v for k, v in run.axes})
+    row["status"] = ERROR_STATUS
+    row["message"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    return row
 
 
 def run_study(
