@@ -1,0 +1,680 @@
+"""The compiled plant: :class:`CompiledPlant`, the public interface of :class:`comanip.plant.Plant`
+over the numba kernels of :mod:`comanip.compiled._kernels` (formulation: :mod:`comanip.compiled`).
+
+The Python layer is thin: the torques are mapped to generalized forces, the state is packed into
+one preallocated flat vector, and one kernel call does a whole step (or one evaluation).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from comanip.compiled import _kernels as kern
+from comanip.errors import ConfigError, DimensionError, ModelError, SingularityError
+from comanip.payload import Payload
+from comanip.plant import (
+    DEFAULT_BAUMGARTE,
+    DEFAULT_SINGULARITY_TOLERANCE,
+    Energy,
+    PlantAccelerations,
+    PlantState,
+)
+from comanip.rigid_body import RigidBodyInertia
+from comanip.robots.description import MobileManipulator
+from comanip.signals import Measurement
+from comanip.spatial import wrap_angle
+
+__all__ = ["CompiledPlant", "build_params"]
+
+FloatArray = NDArray[np.float64]
+
+_K = kern.K
+_METHODS = {"rk4": kern.RK4, "semi_implicit_euler": kern.SEMI_IMPLICIT_EULER}
+
+
+def build_params(
+    robots: Sequence[MobileManipulator],
+    payload: Payload,
+    gravity: float,
+    baumgarte: tuple[float, float],
+    singularity_tolerance: float,
+) -> tuple[kern.Params, int]:
+    """The flat parameter arrays of the kernels from the frozen descriptions, and the size of
+    the flat state ``y = [q_1, ζ_1, ..., q_N, ζ_N, X_o, V_o]``."""
+    N = len(robots)
+    nmax = max(r.n_joints for r in robots)
+    n_arm = np.array([r.n_joints for r in robots], dtype=np.int64)
+    q_off = np.zeros(N, dtype=np.int64)
+    o = 0
+    for i, r in enumerate(robots):
+        q_off[i] = o
+        o += r.nq + r.n_dof
+    kind = np.zeros((N, nmax), dtype=np.int64)
+    axis = np.zeros((N, nmax, 3))
+    origin_R = np.zeros((N, nmax, 3, 3))
+    origin_p = np.zeros((N, nmax, 3))
+    mass = np.zeros((N, nmax + 1))
+    com = np.zeros((N, nmax + 1, 3))
+    inertia = np.zeros((N, nmax + 1, 3, 3))
+    tip_R = np.zeros((N, 3, 3))
+    tip_p = np.zeros((N, 3))
+    wheel = np.zeros((N, 2, 2))
+    grasp = np.zeros((N, 4))
+    for i, r in enumerate(robots):
+        for k, joint in enumerate(r.arm.joints):
+            kind[i, k] = 1 if joint.prismatic else 0
+            axis[i, k] = joint.axis
+            if k == 0:  # joint 1 sits at mount ∘ origin in the platform frame
+                origin_R[i, k] = r.mount.R @ joint.origin.R
+                origin_p[i, k] = r.mount.p + r.mount.R @ joint.origin.p
+            else:
+                origin_R[i, k] = joint.origin.R
+                origin_p[i, k] = joint.origin.p
+        for b, body in enumerate(r.body_inertias()):
+            mass[i, b] = body.mass
+            com[i, b] = body.com
+            inertia[i, b] = body.inertia
+        tip_R[i] = r.arm.tip.R
+        tip_p[i] = r.arm.tip.p
+        wheel[i] = r.platform.wheel_map()
+        grasp[i, :3] = payload.grasps[i].position
+        grasp[i, 3] = payload.grasps[i].yaw
+    m = payload.inertia.mass
+    pay = np.array([m, m, m, payload.inertia.inertia[2, 2], 0.0, 0.0, m * gravity, 0.0])
+    gains = np.array([gravity, baumgarte[0], baumgarte[1], singularity_tolerance])
+    params = kern.Params(
+        n_arm,
+        q_off,
+        kind,
+        axis,
+        origin_R,
+        origin_p,
+        mass,
+        com,
+        inertia,
+        tip_R,
+        tip_p,
+        wheel,
+        grasp,
+        pay,
+        gains,
+    )
+    return params, o + 2 * _K
+
+
+def _workspace(N: int, nmax: int, size: int) -> kern.Workspace:
+    nb = nmax + 1
+    nd = nmax + 2
+    return kern.Workspace(
+        R=np.zeros((nb, 3, 3)),
+        p=np.zeros((nb, 3)),
+        om=np.zeros((nb, 3)),
+        al=np.zeros((nb, 3)),
+        ac=np.zeros((nb, 3)),
+        ax=np.zeros((nb, 3)),
+        cm=np.zeros(nb),
+        ch=np.zeros((nb, 3)),
+        cI=np.zeros((nb, 3, 3)),
+        cF=np.zeros((nb, 3)),
+        cN=np.zeros((nb, 3)),
+        sw=np.zeros((nd, 3)),
+        sv=np.zeros((nd, 3)),
+        tmp=np.zeros((8, 3)),
+        tmpR=np.zeros((3, 3, 3)),
+        M=np.zeros((N, nd, nd)),
+        b=np.zeros((N, nd)),
+        J=np.zeros((N, _K, nd)),
+        Jd=np.zeros((N, _K)),
+        pose=np.zeros((N, _K)),
+        pot=np.zeros(N),
+        XJ=np.zeros((N, nd, _K)),
+        xh=np.zeros((N, nd)),
+        A=np.zeros((N, _K, _K)),
+        Ainv=np.zeros((N, _K, _K)),
+        c=np.zeros((N, _K)),
+        rr=np.zeros((N, _K)),
+        f=np.zeros((N, _K)),
+        Kp=np.zeros((_K, _K)),
+        Kf=np.zeros((_K, _K)),
+        L4=np.zeros((_K, _K)),
+        d4=np.zeros(_K),
+        kr=np.zeros((3, _K)),
+        S=np.zeros(N, dtype=np.int64),
+        k1=np.zeros(size),
+        k2=np.zeros(size),
+        k3=np.zeros(size),
+        k4=np.zeros(size),
+        ys=np.zeros(size),
+        Fs=np.zeros((N, _K)),
+        gz=np.zeros((N, _K)),
+    )
+
+
+def _as_array(a: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    arr = np.array(a, dtype=float)
+    if arr.shape != shape:
+        raise DimensionError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class CompiledPlant:
+    """N mobile manipulators rigidly constrained to one object, compiled (DESIGN §7).
+
+    The same model, options, state (:class:`comanip.plant.PlantState`) and public interface as
+    :class:`comanip.plant.Plant` (whose docstring defines the equations), evaluated by the numba
+    kernels of :mod:`comanip.compiled` instead of Pinocchio.
+
+    Parameters
+    ----------
+    robots, payload, gravity, baumgarte, singularity_tolerance
+        As :class:`comanip.plant.Plant`. ``singularity_tolerance`` bounds the reciprocal
+        condition number of the Jacobi-scaled system this plant factorises (module docstring of
+        :mod:`comanip.compiled`).
+
+    Raises
+    ------
+    ModelError
+        If ``payload.task_dim`` is 6 (not implemented yet).
+    ConfigError
+        If the number of robots differs from the number of grasps or an option is out of range.
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[MobileManipulator],
+        payload: Payload,
+        *,
+        gravity: float = 9.81,
+        baumgarte: tuple[float, float] = DEFAULT_BAUMGARTE,
+        singularity_tolerance: float = DEFAULT_SINGULARITY_TOLERANCE,
+    ) -> None:
+        robots = tuple(robots)
+        if payload.task_dim != 4:
+            raise ModelError(
+                f"payload.task_dim = {payload.task_dim}: the compiled plant implements only the "
+                "4-DoF task (x, y, z, yaw); the 6-DoF payload is not available"
+            )
+        if len(robots) != payload.n_grasps:
+            raise ConfigError(
+                f"robots: {len(robots)} given but the payload has {payload.n_grasps} grasps; "
+                "one robot per grasp is required"
+            )
+        if not np.isfinite(gravity):
+            raise ConfigError(f"gravity must be finite, got {gravity}")
+        alpha, beta = (float(g) for g in baumgarte)
+        if not (np.isfinite(alpha) and np.isfinite(beta) and alpha >= 0.0 and beta >= 0.0):
+            raise ConfigError(f"baumgarte gains (α, β) must be finite and >= 0, got {baumgarte}")
+        if not (0.0 < singularity_tolerance < 1.0):
+            raise ConfigError(
+                f"singularity_tolerance must be in (0, 1), got {singularity_tolerance}"
+            )
+        self.robots: tuple[MobileManipulator, ...] = robots
+        self.payload: Payload = payload
+        self.n_robots: int = len(robots)
+        self.gravity = float(gravity)
+        self.baumgarte = (alpha, beta)
+        self.singularity_tolerance = float(singularity_tolerance)
+        self._params, self._size = build_params(
+            robots, payload, self.gravity, self.baumgarte, self.singularity_tolerance
+        )
+        self._nmax = max(r.n_dof for r in robots)
+        self._work = _workspace(self.n_robots, self._nmax - 2, self._size)
+        self._nq = tuple(r.nq for r in robots)
+        self._nd = tuple(r.n_dof for r in robots)
+        self._offsets = tuple(int(o) for o in self._params.q_off)
+        self._o_payload = self._size - 2 * _K
+        m = payload.inertia.mass
+        self._M_o = np.array([m, m, m, payload.inertia.inertia[2, 2]])
+        self._U = np.zeros((self.n_robots, self._nmax))
+        self._F = np.zeros((self.n_robots, _K))
+
+    # ------------------------------------------------------------------ construction
+    def initial_state(
+        self,
+        q: Sequence[ArrayLike],
+        X_o: ArrayLike,
+        zeta: Sequence[ArrayLike] | None = None,
+        V_o: ArrayLike | None = None,
+        t: float = 0.0,
+        attached: Sequence[bool] | None = None,
+        *,
+        tolerance: float | None = 5e-3,
+    ) -> PlantState:
+        """A validated state (as :meth:`comanip.plant.Plant.initial_state`)."""
+        N = self.n_robots
+        if len(q) != N:
+            raise DimensionError(f"q must hold one configuration per robot ({N}), got {len(q)}")
+        qs = tuple(
+            _as_array(qi, (nq,), f"q[{i}]")
+            for i, (qi, nq) in enumerate(zip(q, self._nq, strict=True))
+        )
+        if zeta is None:
+            zs = tuple(np.zeros(n) for n in self._nd)
+        else:
+            if len(zeta) != N:
+                raise DimensionError(f"zeta must hold one vector per robot ({N}), got {len(zeta)}")
+            zs = tuple(
+                _as_array(zi, (n,), f"zeta[{i}]")
+                for i, (zi, n) in enumerate(zip(zeta, self._nd, strict=True))
+            )
+        X = _as_array(X_o, (_K,), "X_o")
+        V = np.zeros(_K) if V_o is None else _as_array(V_o, (_K,), "V_o")
+        if attached is None:
+            att = (True,) * N
+        else:
+            att = tuple(bool(a) for a in attached)
+            if len(att) != N:
+                raise DimensionError(f"attached must hold one flag per robot ({N}), got {len(att)}")
+        if not np.isfinite(t):
+            raise ConfigError(f"t must be finite, got {t}")
+        y = np.empty(self._size)
+        for o, nq, qi, zi in zip(self._offsets, self._nq, qs, zs, strict=True):
+            y[o : o + nq] = qi
+            y[o + nq : o + nq + len(zi)] = zi
+        p = self._o_payload
+        y[p : p + _K] = X
+        y[p + _K :] = V
+        state = self._unpack(float(t), y, att)
+        if tolerance is not None:
+            res = self.grasp_residual(state)
+            for i in range(N):
+                err = max(float(np.linalg.norm(res[i, :3])), abs(float(res[i, 3])))
+                if att[i] and err > tolerance:
+                    raise ConfigError(
+                        f"initial_state: grasp {i} is attached but robot {self.robots[i].name!r}"
+                        f"'s grasp frame is {err:.3g} (m or rad) from it; allowed tolerance "
+                        f"{tolerance:g} (assemble the robots on the object first)"
+                    )
+        return state
+
+    def with_payload_inertia(self, inertia: RigidBodyInertia) -> CompiledPlant:
+        """A new plant with the same robots and options and the object's inertia replaced."""
+        payload = Payload(inertia, self.payload.grasps, self.payload.task_dim)
+        return CompiledPlant(
+            self.robots,
+            payload,
+            gravity=self.gravity,
+            baumgarte=self.baumgarte,
+            singularity_tolerance=self.singularity_tolerance,
+        )
+
+    @property
+    def kernel_params(self) -> kern.Params:
+        """The flat parameter arrays of the kernels (for a fused njit loop)."""
+        return self._params
+
+    @property
+    def kernel_workspace(self) -> kern.Workspace:
+        """The kernels' scratch arrays of this plant (one per thread)."""
+        return self._work
+
+    @property
+    def payload_inertia(self) -> RigidBodyInertia:
+        """The object's true inertia."""
+        return self.payload.inertia
+
+    # ------------------------------------------------------------------ packing
+    def _unpack(self, t: float, y: FloatArray, attached: tuple[bool, ...]) -> PlantState:
+        """A state whose arrays are read-only views of the fresh flat vector y."""
+        y.setflags(write=False)
+        qs = []
+        zs = []
+        for o, nq, n in zip(self._offsets, self._nq, self._nd, strict=True):
+            qs.append(y[o : o + nq])
+            zs.append(y[o + nq : o + nq + n])
+        p = self._o_payload
+        return PlantState(t, tuple(qs), tuple(zs), y[p : p + _K], y[p + _K :], attached)
+
+    def _pack(self, state: PlantState) -> FloatArray:
+        N = self.n_robots
+        if len(state.q) != N or len(state.zeta) != N or len(state.attached) != N:
+            raise DimensionError(
+                f"state must hold {N} robots (q, zeta, attached), got "
+                f"{len(state.q)}, {len(state.zeta)}, {len(state.attached)}"
+            )
+        y = np.empty(self._size)
+        for i, (o, nq, n) in enumerate(zip(self._offsets, self._nq, self._nd, strict=True)):
+            qi, zi = state.q[i], state.zeta[i]
+            if np.shape(qi) != (nq,) or np.shape(zi) != (n,):
+                raise DimensionError(
+                    f"state.q[{i}] / state.zeta[{i}] must have shapes ({nq},) / ({n},), "
+                    f"got {np.shape(qi)} / {np.shape(zi)}"
+                )
+            y[o : o + nq] = qi
+            y[o + nq : o + nq + n] = zi
+        p = self._o_payload
+        if np.shape(state.X_o) != (_K,) or np.shape(state.V_o) != (_K,):
+            raise DimensionError(
+                f"state.X_o and state.V_o must have shape ({_K},), got "
+                f"{np.shape(state.X_o)}, {np.shape(state.V_o)}"
+            )
+        y[p : p + _K] = state.X_o
+        y[p + _K :] = state.V_o
+        return y
+
+    def _inputs(self, tau: Sequence[ArrayLike]) -> FloatArray:
+        """Generalized forces u_i = Bᵀ τ_i into the preallocated (N, n_max) buffer."""
+        if len(tau) != self.n_robots:
+            raise DimensionError(
+                f"tau must hold one torque vector per robot ({self.n_robots}), got {len(tau)}"
+            )
+        U = self._U
+        for i, (ti, n) in enumerate(zip(tau, self._nd, strict=True)):
+            t = np.asarray(ti, dtype=float)
+            if t.shape != (n,):
+                raise DimensionError(f"tau[{i}] must have shape ({n},), got {t.shape}")
+            if not np.all(np.isfinite(t)):
+                raise ConfigError(f"tau[{i}] must be finite, got {t.tolist()}")
+            Bw = self._params.wheel[i]
+            U[i, 0] = Bw[0, 0] * t[0] + Bw[0, 1] * t[1]
+            U[i, 1] = Bw[1, 0] * t[0] + Bw[1, 1] * t[1]
+            U[i, 2:n] = t[2:]
+        return U
+
+    @staticmethod
+    def _att(attached: tuple[bool, ...]) -> NDArray[np.int64]:
+        return np.array(attached, dtype=np.int64)
+
+    def _raise(self, status: int, info: float, t: float) -> None:
+        if status == kern.MASS_NOT_PD:
+            raise SingularityError(
+                f"robot {int(info)}'s reduced mass matrix is not positive definite at "
+                f"t = {t:.6g} s",
+                time=t,
+            )
+        if status == kern.CHAIN_SINGULAR:
+            raise SingularityError(
+                f"closed-chain singularity at t = {t:.6g} s: reciprocal condition number of the "
+                f"scaled constraint matrix {info:.3g} < singularity_tolerance "
+                f"{self.singularity_tolerance:g} (grasp constraints not independent, e.g. arms "
+                "at q2 = ±π/2 together)",
+                time=t,
+            )
+        raise SingularityError(
+            f"the constrained dynamics gave non-finite accelerations at t = {t:.6g} s", time=t
+        )
+
+    # ------------------------------------------------------------------ dynamics
+    def _evaluate(
+        self, t: float, y: FloatArray, U: FloatArray, att: tuple[bool, ...]
+    ) -> tuple[FloatArray, FloatArray]:
+        dy = np.empty(self._size)
+        F = np.zeros((self.n_robots, _K))
+        status, info = kern.evaluate(
+            self._params, self._work, y, U, self._att(att), dy, F, self._work.gz
+        )
+        if status != kern.OK:
+            self._raise(int(status), float(info), t)
+        return dy, F
+
+    def forward_dynamics(self, state: PlantState, tau: Sequence[ArrayLike]) -> PlantAccelerations:
+        """Solve the constrained dynamics at ``state`` under ``tau`` (applied as given).
+
+        Raises
+        ------
+        SingularityError
+            At a closed-chain singularity (``.time`` is ``state.t``).
+        """
+        y = self._pack(state)
+        dy, F = self._evaluate(state.t, y, self._inputs(tau), state.attached)
+        dz = tuple(
+            dy[o + nq : o + nq + n].copy()
+            for o, nq, n in zip(self._offsets, self._nq, self._nd, strict=True)
+        )
+        p = self._o_payload
+        return PlantAccelerations(dz, dy[p + _K :].copy(), F)
+
+    def grasp_wrenches(self, state: PlantState, tau: Sequence[ArrayLike]) -> FloatArray:
+        """The grasp wrenches (N, 4) at ``state`` under ``tau``."""
+        return self.forward_dynamics(state, tau).grasp_wrenches
+
+    def step(
+        self, state: PlantState, tau: Sequence[ArrayLike], dt: float, method: str = "rk4"
+    ) -> PlantState:
+        """Advance by ``dt`` with the torques held ("rk4" or "semi_implicit_euler")."""
+        return self.step_with_wrenches(state, tau, dt, method)[0]
+
+    def step_with_wrenches(
+        self, state: PlantState, tau: Sequence[ArrayLike], dt: float, method: str = "rk4"
+    ) -> tuple[PlantState, FloatArray]:
+        """:meth:`step`, also returning the grasp wrenches at the START of the step (N, 4)."""
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ConfigError(f"dt must be > 0 and finite, got {dt}")
+        code = _METHODS.get(method)
+        if code is None:
+            raise ConfigError(f"method must be one of {tuple(_METHODS)}, got {method!r}")
+        y = self._pack(state)
+        U = self._inputs(tau)
+        y_new = np.empty(self._size)
+        F0 = np.zeros((self.n_robots, _K))
+        status, stage, info = kern.step(
+            self._params, self._work, y, U, self._att(state.attached), float(dt), code, y_new, F0
+        )
+        if status != kern.OK:
+            t_stage = state.t + (0.0, 0.5 * dt, 0.5 * dt, dt)[int(stage)]
+            self._raise(int(status), float(info), t_stage)
+        return self._unpack(state.t + dt, y_new, state.attached), F0
+
+    # ------------------------------------------------------------------ per-robot terms
+    def _robot(self, i: int) -> int:
+        if not (isinstance(i, int | np.integer) and 0 <= i < self.n_robots):
+            raise ConfigError(f"robot index i must be an int in [0, {self.n_robots}), got {i!r}")
+        return int(i)
+
+    def _terms_of(self, i: int, q_i: ArrayLike, zeta_i: ArrayLike | None) -> kern.Workspace:
+        """Robot i's kernel terms at (q_i, ζ_i), written into the workspace."""
+        k = self._robot(i)
+        q = _as_array(q_i, (self._nq[k],), "q_i")
+        z = np.zeros(self._nd[k]) if zeta_i is None else _as_array(zeta_i, (self._nd[k],), "zeta_i")
+        y = np.zeros(self._size)
+        o = self._offsets[k]
+        y[o : o + len(q)] = q
+        y[o + len(q) : o + len(q) + len(z)] = z
+        kern.robot_terms(self._params, self._work, k, y)
+        return self._work
+
+    def reduced_dynamics(
+        self, i: int, q_i: ArrayLike, zeta_i: ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(M_r, b_r)`` of robot i (eq. 1), gravity included."""
+        w = self._terms_of(i, q_i, zeta_i)
+        n = self._nd[int(i)]
+        return w.M[i, :n, :n].copy(), w.b[i, :n].copy()
+
+    def grasp_jacobian(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Task Jacobian J_i (4, n_dof) of robot i's grasp frame (eq. 2)."""
+        w = self._terms_of(i, q_i, None)
+        return w.J[i, :, : self._nd[int(i)]].copy()
+
+    def grasp_drift(self, i: int, q_i: ArrayLike, zeta_i: ArrayLike) -> FloatArray:
+        """``J̇_i ζ_i`` (4,) of robot i (eq. 2)."""
+        return np.array(self._terms_of(i, q_i, zeta_i).Jd[i], dtype=np.float64)
+
+    def grasp_pose(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Task pose ``(x, y, z, yaw)`` of robot i's grasp frame (world)."""
+        return np.array(self._terms_of(i, q_i, None).pose[i], dtype=np.float64)
+
+    def inverse_dynamics(
+        self, i: int, q_i: ArrayLike, zeta_i: ArrayLike, dzeta_i: ArrayLike, f_i: ArrayLike
+    ) -> FloatArray:
+        """Generalized forces ``u = M_r ζ̇ + b_r + J_iᵀ f_i`` dual to ζ."""
+        k = self._robot(i)
+        dz = _as_array(dzeta_i, (self._nd[k],), "dzeta_i")
+        f = _as_array(f_i, (_K,), "f_i")
+        w = self._terms_of(k, q_i, zeta_i)
+        n = self._nd[k]
+        return np.asarray(w.M[k, :n, :n] @ dz + w.b[k, :n] + w.J[k, :, :n].T @ f)
+
+    def actuator_torques(self, i: int, u: ArrayLike) -> FloatArray:
+        """Actuator torques τ with ``Bᵀ τ = u`` (DESIGN §3)."""
+        k = self._robot(i)
+        uu = _as_array(u, (self._nd[k],), "u")
+        tau = uu.copy()
+        tau[0], tau[1] = self.robots[k].platform.wheel_torques(float(uu[0]), float(uu[1]))
+        return tau
+
+    # ------------------------------------------------------------------ energy and power
+    def energy(self, state: PlantState) -> Energy:
+        """Kinetic ``½Σζᵀ M_r ζ + ½V_oᵀ M_o V_o`` and potential energy of the whole system."""
+        y = self._pack(state)
+        kern.all_robot_terms(self._params, self._work, y)
+        w = self._work
+        kin = 0.0
+        for i, (z, n) in enumerate(zip(state.zeta, self._nd, strict=True)):
+            zz = np.asarray(z, dtype=float)
+            kin += 0.5 * float(zz @ w.M[i, :n, :n] @ zz)
+        V = np.asarray(state.V_o, dtype=float)
+        kin += 0.5 * float(np.sum(self._M_o * V * V))
+        pot = float(np.sum(w.pot)) + self.payload.inertia.mass * self.gravity * float(state.X_o[2])
+        return Energy(kin, pot)
+
+    def actuator_power(self, state: PlantState, tau: Sequence[ArrayLike]) -> float:
+        """Power ``Σ_i ζ_iᵀ Bᵀ τ_i`` of the actuators at torques ``tau``, W."""
+        U = self._inputs(tau)
+        return float(sum(float(np.dot(z, U[i, : len(z)])) for i, z in enumerate(state.zeta)))
+
+    # ------------------------------------------------------------------ constraint reports
+    def _object_geometry(
+        self, X: FloatArray, V: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Lever arms r_i, object grasp poses and W_iᵀ V_o (4-DoF), as the Pinocchio plant."""
+        c, s = np.cos(X[3]), np.sin(X[3])
+        P = self._params.grasp[:, :3]
+        r = np.empty_like(P)
+        r[:, 0] = c * P[:, 0] - s * P[:, 1]
+        r[:, 1] = s * P[:, 0] + c * P[:, 1]
+        r[:, 2] = P[:, 2]
+        poses = np.empty((self.n_robots, _K))
+        poses[:, :3] = X[:3] + r
+        poses[:, 3] = X[3] + self._params.grasp[:, 3]
+        vel = np.empty((self.n_robots, _K))
+        vel[:, :3] = V[:3]
+        vel[:, 0] -= V[3] * r[:, 1]
+        vel[:, 1] += V[3] * r[:, 0]
+        vel[:, 3] = V[3]
+        return r, poses, vel
+
+    def grasp_residual(self, state: PlantState) -> FloatArray:
+        """(N, 4): robot grasp-frame pose minus the object's grasp pose (yaw wrapped to
+        [−π, π)); zero rows for released grasps (:meth:`comanip.plant.Plant.grasp_residual`)."""
+        y = self._pack(state)
+        kern.all_robot_terms(self._params, self._work, y)
+        _, poses, _ = self._object_geometry(np.asarray(state.X_o, float), np.zeros(_K))
+        res = self._work.pose - poses
+        res[:, 3] = wrap_angle(res[:, 3])
+        res[~np.array(state.attached, dtype=bool)] = 0.0
+        return np.asarray(res)
+
+    def grasp_velocity_error(self, state: PlantState) -> FloatArray:
+        """(N, 4): ``J_i ζ_i − W_iᵀ V_o`` per attached grasp (zero rows for released ones)."""
+        y = self._pack(state)
+        kern.all_robot_terms(self._params, self._work, y)
+        _, _, vel = self._object_geometry(
+            np.asarray(state.X_o, float), np.asarray(state.V_o, float)
+        )
+        err = np.zeros((self.n_robots, _K))
+        for i, n in enumerate(self._nd):
+            if state.attached[i]:
+                err[i] = self._work.J[i, :, :n] @ np.asarray(state.zeta[i], float) - vel[i]
+        return err
+
+    def lateral_velocities(self, state: PlantState) -> FloatArray:
+        """(N,) lateral velocity of each platform frame's origin: exactly zero, because the
+        kernels' platform twist is ``v e_x(θ)`` by construction (no side slip is built into the
+        reduced velocity, as in the Pinocchio plant)."""
+        self._pack(state)
+        return np.zeros(self.n_robots)
+
+    # ------------------------------------------------------------------ grasp events
+    def release(self, state: PlantState, i: int) -> PlantState:
+        """The same state with grasp i released (a released robot moves freely)."""
+        k = self._robot(i)
+        att = list(state.attached)
+        att[k] = False
+        return replace(state, attached=tuple(att))
+
+    def attach(self, state: PlantState, i: int, tolerance: float = 5e-3) -> PlantState:
+        """Attach grasp i as a plastic impact (:meth:`comanip.plant.Plant.attach`).
+
+        Raises
+        ------
+        ConfigError
+            If robot i's grasp frame is farther than ``tolerance`` from the object's grasp i.
+        """
+        k = self._robot(i)
+        att = list(state.attached)
+        att[k] = True
+        new = replace(state, attached=tuple(att))
+        res = self.grasp_residual(new)[k]
+        err = max(float(np.linalg.norm(res[:3])), abs(float(res[3])))
+        if not err <= tolerance:
+            raise ConfigError(
+                f"attach: robot {self.robots[k].name!r}'s grasp frame is {err:.3g} "
+                f"(m or rad) from grasp {i}; allowed tolerance {tolerance:g}"
+            )
+        return self.project_velocities(new)
+
+    def project_velocities(self, state: PlantState) -> PlantState:
+        """Velocities projected onto the attached grasps' velocity constraints in the
+        kinetic-energy metric H: ``vel⁺ = vel − H⁻¹Aᵀ (A H⁻¹ Aᵀ)⁻¹ A vel`` (a plastic impact).
+
+        It is the kernel's constrained solve with the mass-matrix terms only: at zero
+        velocity, without gravity and Baumgarte terms (h = 0, γ = 0) and with ``γ_i = −(J_i ζ_i
+        − W_iᵀ V_o)`` the multipliers are ``(A H⁻¹ Aᵀ)⁻¹ A vel`` and the accelerations
+        ``−H⁻¹Aᵀ (A H⁻¹ Aᵀ)⁻¹ A vel``, the velocity change.
+        """
+        y = self._pack(state)
+        if not any(state.attached):
+            return self._unpack(state.t, y, state.attached)
+        err = self.grasp_velocity_error(state)
+        impulse = self._impulse_plant()
+        y0 = y.copy()
+        for o, nq, n in zip(self._offsets, self._nq, self._nd, strict=True):
+            y0[o + nq : o + nq + n] = 0.0
+        p = self._o_payload
+        y0[p + _K :] = 0.0
+        dy = np.empty(self._size)
+        F = np.zeros((self.n_robots, _K))
+        U = np.zeros((self.n_robots, self._nmax))
+        status, info = kern.evaluate(
+            impulse._params, impulse._work, y0, U, self._att(state.attached), dy, F, -err
+        )
+        if status != kern.OK:
+            self._raise(int(status), float(info), state.t)
+        out = y.copy()
+        for o, nq, n in zip(self._offsets, self._nq, self._nd, strict=True):
+            out[o + nq : o + nq + n] += dy[o + nq : o + nq + n]
+        out[p + _K :] += dy[p + _K :]
+        return self._unpack(state.t, out, state.attached)
+
+    def _impulse_plant(self) -> CompiledPlant:
+        cached: CompiledPlant | None = getattr(self, "_impulse", None)
+        if cached is None:
+            cached = CompiledPlant(
+                self.robots,
+                self.payload,
+                gravity=0.0,
+                baumgarte=(0.0, 0.0),
+                singularity_tolerance=self.singularity_tolerance,
+            )
+            self._impulse = cached
+        return cached
+
+    # ------------------------------------------------------------------ measurement
+    def measure(self, state: PlantState, tau: Sequence[ArrayLike] | None = None) -> Measurement:
+        """What a controller may measure; grasp wrenches are filled when ``tau`` is given."""
+        wrenches = None if tau is None else self.forward_dynamics(state, tau).grasp_wrenches
+        return Measurement(
+            t=state.t,
+            q=tuple(np.array(qi, dtype=float) for qi in state.q),
+            zeta=tuple(np.array(zi, dtype=float) for zi in state.zeta),
+            X_o=np.array(state.X_o, dtype=float),
+            V_o=np.array(state.V_o, dtype=float),
+            grasp_wrenches=wrenches,
+        )
