@@ -528,7 +528,8 @@ def test_feedback_sign_flips_only_the_grasp_feedback() -> None:
 def test_control_package_does_not_import_the_plant() -> None:
     code = (
         "import sys, comanip.control\n"
-        "bad = [m for m in ('comanip.plant', 'pinocchio') if m in sys.modules]\n"
+        "bad = [m for m in ('comanip.plant', 'comanip.compiled', 'pinocchio')\n"
+        "       if m in sys.modules]\n"
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -134,8 +134,11 @@ def _parser() -> _Parser:
     run.add_argument("--controller", metavar="NAME", help="use this controller instead")
     run.add_argument(
         "--plant",
-        choices=("pinocchio", "mujoco"),
-        help="physics engine of the plant (default: the scenario's plant.engine, pinocchio)",
+        "--backend",
+        dest="plant",
+        choices=("compiled", "pinocchio", "mujoco"),
+        help="physics engine (backend) of the plant, sets plant.engine (default: the "
+        "scenario's, pinocchio)",
     )
     run.add_argument(
         "--out", metavar="DIR", help="output directory (default: results/<scenario name>)"
@@ -158,6 +161,13 @@ def _parser() -> _Parser:
         "compare", parents=[common, sets], help="run several controllers on one scenario"
     )
     cmp_.add_argument("scenario", metavar="SCENARIO", help="built-in name or TOML file")
+    cmp_.add_argument(
+        "--backend",
+        dest="plant",
+        choices=("compiled", "pinocchio", "mujoco"),
+        help="physics engine (backend) of the plant, sets plant.engine (default: the "
+        "scenario's, pinocchio)",
+    )
     cmp_.add_argument(
         "--controllers",
         default=DEFAULT_COMPARE,
@@ -458,7 +468,8 @@ def _cmd_compare(ctx: _Context) -> int:
             raise ConfigError(
                 f"--controllers: unknown controller {n!r} (allowed: {', '.join(known)})"
             )
-    base = load_scenario(a.scenario, a.sets)
+    sets = [*a.sets, f'plant.engine="{a.plant}"'] if a.plant else a.sets
+    base = load_scenario(a.scenario, sets)
     out = Path(a.out) if a.out else None
     fig_dir = out if out is not None else _default_out(base.scenario.name)
     # Every output place is checked before the first run.

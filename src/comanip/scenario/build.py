@@ -51,6 +51,7 @@ from comanip.spatial import axis_angle, rot_x, rot_y, rot_z
 from comanip.trajectories import Hold, PiecewiseQuintic, QuinticSinusoid, Trajectory
 
 if TYPE_CHECKING:  # the plant module imports Pinocchio: only a run needs it
+    from comanip.compiled import CompiledPlant
     from comanip.plant import Plant, PlantState
 
 __all__ = [
@@ -230,7 +231,7 @@ class BuiltScenario:
     estimates: Any
 
     @functools.cached_property
-    def plant(self) -> Plant:
+    def plant(self) -> Plant | CompiledPlant:
         """The simulated plant (:func:`build_plant`), built once on first access."""
         return build_plant(self.scenario, self.robots, self.payload)
 
@@ -295,7 +296,11 @@ def _controller_options(sc: Scenario, estimates: Any) -> dict[str, Any]:
 
 
 def _robot_velocities(
-    plant: Plant, payload: Payload, q: tuple[FloatArray, ...], X: FloatArray, V: FloatArray
+    plant: Plant | CompiledPlant,
+    payload: Payload,
+    q: tuple[FloatArray, ...],
+    X: FloatArray,
+    V: FloatArray,
 ) -> tuple[FloatArray, ...]:
     """ζ_i solving ``J_i ζ_i = W_i^T V_o`` (least squares for a redundant robot): a consistent
     initial velocity of the closed chain."""
@@ -411,8 +416,11 @@ def _check_plant_options(
         )
 
 
-def build_plant(sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload) -> Plant:
-    """The simulated plant of a scenario (imports Pinocchio).
+def build_plant(
+    sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload
+) -> Plant | CompiledPlant:
+    """The simulated plant of a scenario (imports Pinocchio): :class:`comanip.plant.Plant`, or
+    :class:`comanip.compiled.CompiledPlant` for ``plant.engine = "compiled"``.
 
     Raises
     ------
@@ -421,6 +429,11 @@ def build_plant(sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Pa
     """
     from comanip.plant import Plant
 
+    cls: type[Plant] | type[CompiledPlant] = Plant
+    if sc.plant.engine == "compiled":
+        from comanip.compiled import CompiledPlant
+
+        cls = CompiledPlant
     kwargs: dict[str, Any] = {"gravity": sc.plant.gravity}
     if sc.plant.baumgarte is not None:
         kwargs["baumgarte"] = tuple(sc.plant.baumgarte)
@@ -428,7 +441,7 @@ def build_plant(sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Pa
         kwargs["singularity_tolerance"] = sc.plant.singularity_tolerance
     try:
         with _absurd("plant"):
-            return Plant(robots, payload, **kwargs)
+            return cls(robots, payload, **kwargs)
     except ModelError as exc:
         raise ConfigError(f"payload.task_dim: {exc}") from exc
     except ConfigError as exc:

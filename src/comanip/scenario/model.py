@@ -723,9 +723,11 @@ class NoiseSpec(Section):
         return max(self.q, self.zeta, self.X_o, self.V_o) > 0.0
 
 
-PLANT_ENGINES = ("mujoco", "pinocchio")
-"""Physics engines of ``plant.engine``: the Pinocchio truth (``comanip.plant``) or the MuJoCo plant
-(``comanip.mujoco_plant``, extra ``comanip[mujoco]``)."""
+PLANT_ENGINES = ("compiled", "mujoco", "pinocchio")
+"""Physics engines of ``plant.engine`` (issue 12's ``backend``: one key, not two): the Pinocchio
+truth (``comanip.plant``, the reference), the same model compiled with numba
+(``comanip.compiled``, equal to it to rounding) or the MuJoCo plant (``comanip.mujoco_plant``,
+extra ``comanip[mujoco]``)."""
 
 
 class PlantSpec(Section):
@@ -735,8 +737,9 @@ class PlantSpec(Section):
         str,
         Choice(PLANT_ENGINES),
         _doc(
-            "physics engine: pinocchio (the reference: ideal rolling and grasps) or mujoco "
-            "(friction wheels, weld grasps; needs comanip[mujoco])"
+            "physics engine (the backend): pinocchio (the reference: ideal rolling and grasps), "
+            "compiled (the same model compiled with numba) or mujoco (friction wheels, weld "
+            "grasps; needs comanip[mujoco])"
         ),
     ] = "pinocchio"
     gravity: Annotated[

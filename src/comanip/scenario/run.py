@@ -147,7 +147,7 @@ def run_scenario(
         return run_on_mujoco(
             built, controller, stop=stop, progress=progress, progress_file=progress_file, meta=meta
         )
-    plant: Plant[PlantState] = built.plant  # mypy checks that the Pinocchio plant conforms
+    plant: Plant[PlantState] = built.plant  # mypy checks that both own plants conform
     return run_on_plant(
         built,
         plant,
