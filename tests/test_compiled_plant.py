@@ -394,7 +394,8 @@ def test_lateral_velocity_is_zero_and_measure_matches():
 
 # ---------------------------------------------------------------------------- closed loop
 def run_scenario_on(name, engine, duration=1.0):
-    from comanip.scenario import build, load_scenario, run_scenario
+    from comanip.scenario import build, load_scenario
+    from comanip.scenario.run import run_scenario
 
     sc = load_scenario(name, [f"scenario.duration={duration}", f'plant.engine="{engine}"'])
     return run_scenario(build(sc), progress=False)

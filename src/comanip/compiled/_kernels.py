@@ -60,74 +60,54 @@ so 1e-4 keeps the eliminated path within 1e-12 of the exact solve."""
 
 
 class Params(NamedTuple):
-    """Flat description of the plant (N robots, at most ``nmax`` arm joints; entries past a
-    robot's own joint count are zero padding and never read)."""
+    """Flat description of the plant: N robots, at most ``nmax`` arm joints, entries past a
+    robot's own joint count are zero padding and never read. Few arrays on purpose: numba's
+    compile time grows with the number of arrays a kernel takes (about 40 ms each).
 
-    n_arm: IntArray  # (N,) int64: arm joints of robot i
-    q_off: IntArray  # (N,) int64: offset of q_i in the flat state y (ζ_i follows at +3+n)
-    kind: IntArray  # (N, nmax) int64: 0 revolute, 1 prismatic
-    axis: FloatArray  # (N, nmax, 3): joint axis in the joint (child) frame
-    origin_R: FloatArray  # (N, nmax, 3, 3): joint placement in the parent (mount ∘ origin for 1)
-    origin_p: FloatArray  # (N, nmax, 3)
-    mass: FloatArray  # (N, nmax + 1): platform, links
-    com: FloatArray  # (N, nmax + 1, 3): mass centre in the body frame
-    inertia: FloatArray  # (N, nmax + 1, 3, 3): inertia about the mass centre, body frame
-    tip_R: FloatArray  # (N, 3, 3): grasp frame in the last link frame
-    tip_p: FloatArray  # (N, 3)
-    wheel: FloatArray  # (N, 2, 2): (τ_R, τ_L) → (F_v, M_ω)
-    grasp: FloatArray  # (N, 4): grasp point in O (x, y, z) and grasp yaw relative to O
-    payload: FloatArray  # (8,): M_o diagonal (m, m, m, I_zz), b_o = (0, 0, m g, 0)
-    gains: FloatArray  # (4,): gravity, Baumgarte α, β, singularity tolerance
+    ``ints`` (N, 2 + nmax) int64: ``[n_arm, offset of q_i in y, kind of joint 1..nmax]`` (kind 0
+    revolute, 1 prismatic; ζ_i follows q_i at +3+n). ``rows`` (N, 10 nmax + 13, 3) float64, rows
+    of 3 numbers: joint k (0-based) at ``5k``: axis (in the joint frame), placement rotation
+    (3 rows; ``mount ∘ origin`` for joint 1), placement position; body b (0 the platform) at
+    ``5 nmax + 5b``: (mass, 0, 0), mass centre, inertia about it (3 rows), in the body frame;
+    then at ``t = 10 nmax + 5``: tip rotation (3 rows), tip position, the wheel map (2 rows,
+    first 2 columns), grasp point in O, (grasp yaw, 0, 0). ``glob`` (12,): M_o diagonal
+    (m, m, m, I_zz), b_o = (0, 0, m g, 0), gravity, Baumgarte α, β, singularity tolerance.
+    """
+
+    ints: IntArray
+    rows: FloatArray
+    glob: FloatArray
 
 
 class Workspace(NamedTuple):
-    """Scratch arrays of one plant (not thread-safe: one plant per thread)."""
+    """Scratch arrays of one plant (not thread-safe: one plant per thread); nd = nmax + 2.
 
-    R: FloatArray  # (nmax + 1, 3, 3) body rotations
-    p: FloatArray  # (nmax + 1, 3) body origins (relative to O_p)
-    om: FloatArray  # (nmax + 1, 3) angular velocities
-    al: FloatArray  # (nmax + 1, 3) angular accelerations at ζ̇ = 0
-    ac: FloatArray  # (nmax + 1, 3) origin accelerations at ζ̇ = 0
-    ax: FloatArray  # (nmax + 1, 3) world joint axes (row k for joint k)
-    cm: FloatArray  # (nmax + 1,) composite mass
-    ch: FloatArray  # (nmax + 1, 3) composite first moment about O_p
-    cI: FloatArray  # (nmax + 1, 3, 3) composite rotational inertia about O_p
-    cF: FloatArray  # (nmax + 1, 3) composite force
-    cN: FloatArray  # (nmax + 1, 3) composite moment about O_p
-    sw: FloatArray  # (nmax + 2, 3) column angular parts
-    sv: FloatArray  # (nmax + 2, 3) column linear parts (at O_p)
-    tmp: FloatArray  # (8, 3) 3-vectors
-    tmpR: FloatArray  # (3, 3, 3) 3×3 matrices
-    M: FloatArray  # (N, nd, nd) reduced mass matrices, then their Cholesky factors
-    b: FloatArray  # (N, nd) reduced bias
-    J: FloatArray  # (N, 4, nd) task Jacobians
-    Jd: FloatArray  # (N, 4) J̇ζ
-    pose: FloatArray  # (N, 4) grasp poses (x, y, z, ψ)
-    pot: FloatArray  # (N,) potential energy of each robot
-    XJ: FloatArray  # (N, nd, 4) M⁻¹Jᵀ
-    xh: FloatArray  # (N, nd) M⁻¹(u − b)
-    A: FloatArray  # (N, 4, 4) J M⁻¹ Jᵀ
-    Ainv: FloatArray  # (N, 4, 4)
-    c: FloatArray  # (N, 4) J M⁻¹ (u − b) − γ
-    rr: FloatArray  # (N, 4) lever arms r_i (x, y, z) and 0
-    f: FloatArray  # (N, 4) grasp wrenches
-    Kp: FloatArray  # (4, 4) payload Schur complement
-    Kf: FloatArray  # (4, 4) its Cholesky factor
-    L4: FloatArray  # (4, 4) scratch
-    d4: FloatArray  # (4,) scratch
-    kr: FloatArray  # (3, 4) right-hand sides
-    S: IntArray  # (N,) int64 robots of the dense fallback
-    k1: FloatArray  # (size,) RK4 stages and the stage state
-    k2: FloatArray
-    k3: FloatArray
-    k4: FloatArray
-    ys: FloatArray
-    Fs: FloatArray  # (N, 4) wrenches of the later stages (discarded)
-    gz: FloatArray  # (N, 4) zeros: no γ shift
+    ``body`` (nd, 17, 3): per body R (rows 0-2), origin p (3), ω (4), α (5), a (6), world joint
+    axis (7), composite first moment h (8), inertia (9-11), force (12), moment (13), mass (14,
+    column 0); per column of ζ the motion subspace's angular (15) and linear (16) parts.
+    ``small`` (17, 3): eight 3-vectors and three 3×3 matrices. ``rob`` (N, nd, nd + 5): M_r
+    (then its Cholesky factor), M⁻¹Jᵀ, M⁻¹(u − b). ``jac`` (N, 5, nd): J (rows 0-3), b_r (4).
+    ``vec`` (N, 7, 4): J̇ζ, grasp pose, c_i, lever arm r_i, unused, unused, (potential energy,
+    0, 0, 0). ``mat`` (N, 8, 4): A_i, A_i⁻¹. ``glob`` (16, 4): K, its
+    factor, scratch 4×4, scratch 4-vector, right-hand sides (3 rows). ``S`` (N,): robots of the
+    dense fallback. ``stages`` (5, size): RK4 stages k1..k4 and the stage state. ``aux`` (2, N, 4):
+    later-stage wrenches, zeros (no γ shift).
+    """
+
+    body: FloatArray
+    small: FloatArray
+    rob: FloatArray
+    jac: FloatArray
+    vec: FloatArray
+    mat: FloatArray
+    glob: FloatArray
+    S: IntArray
+    stages: FloatArray
+    aux: FloatArray
 
 
 # ------------------------------------------------------------------ small dense linear algebra
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _chol(A: np.ndarray, n: int) -> bool:  # pragma: no cover - compiled
     """In-place Cholesky factor (lower triangle) of the leading n×n block; False if not PD."""
     for j in range(n):
@@ -146,7 +126,7 @@ def _chol(A: np.ndarray, n: int) -> bool:  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _chol_solve(L: np.ndarray, n: int, x: np.ndarray) -> None:  # pragma: no cover - compiled
     """Solve (L Lᵀ) x = x in place for a vector x of length n."""
     for i in range(n):
@@ -161,7 +141,7 @@ def _chol_solve(L: np.ndarray, n: int, x: np.ndarray) -> None:  # pragma: no cov
         x[i] = s / L[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _chol_solve_cols(L: np.ndarray, n: int, X: np.ndarray, m: int) -> None:  # pragma: no cover
     """Solve (L Lᵀ) X = X in place for the m columns of X (n×m)."""
     for c in range(m):
@@ -177,7 +157,7 @@ def _chol_solve_cols(L: np.ndarray, n: int, X: np.ndarray, m: int) -> None:  # p
             X[i, c] = s / L[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _spd_inverse_rcond(
     A: np.ndarray, n: int, Ainv: np.ndarray, L: np.ndarray, d: np.ndarray
 ) -> float:  # pragma: no cover - compiled
@@ -216,7 +196,7 @@ def _spd_inverse_rcond(
 
 
 # ------------------------------------------------------------------ one robot
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     x = a[1] * b[2] - a[2] * b[1]
     y = a[2] * b[0] - a[0] * b[2]
@@ -226,30 +206,41 @@ def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:  # pragma: no
     out[2] = z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # pragma: no cover
     """Reduced dynamics (M_r, b_r of eq. (1)), task Jacobian J, drift J̇ζ, grasp pose and
-    potential energy of robot i at the flat state y, into W.M[i], W.b[i], W.J[i], W.Jd[i],
-    W.pose[i], W.pot[i] (recursions: module docstring)."""
-    n = P.n_arm[i]
+    potential energy of robot i at the flat state y, into W.rob[i] (M_r), W.jac[i] (J, b_r) and
+    W.vec[i] (J̇ζ, pose, potential energy) (recursions: module docstring)."""
+    n = P.ints[i, 0]
     nd = n + 2
     nb = n + 1
-    o = P.q_off[i]
+    o = P.ints[i, 1]
     zo = o + n + 3
-    g = P.gains[0]
+    g = P.glob[8]
+    nmax = P.ints.shape[1] - 2
+    base_b = 5 * nmax
+    base_t = 10 * nmax + 5
+    rows = P.rows[i]
+    ndm = W.jac.shape[2]
     th = y[o + 2]
     v = y[zo]
     w = y[zo + 1]
     c = math.cos(th)
     s = math.sin(th)
-    R, p, om, al, ac, ax = W.R, W.p, W.om, W.al, W.ac, W.ax
-    t = W.tmp
+    B = W.body
+    R = B[:, 0:3, :]
+    p = B[:, 3, :]
+    om = B[:, 4, :]
+    al = B[:, 5, :]
+    ac = B[:, 6, :]
+    ax = B[:, 7, :]
+    t = W.small[0:8]
     r = t[0]
     wxr = t[1]
     u = t[2]
     dd = t[3]
-    Rpre = W.tmpR[0]
-    Rj = W.tmpR[1]
+    Rpre = W.small[8:11]
+    Rj = W.small[11:14]
     # platform (body 0)
     for a in range(3):
         for b in range(3):
@@ -269,9 +260,9 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     # forward pass over the arm
     for k in range(1, nb):
         j = k - 1
-        Ro = P.origin_R[i, j]
-        po = P.origin_p[i, j]
-        al_loc = P.axis[i, j]
+        Ro = rows[5 * j + 1 : 5 * j + 4]
+        po = rows[5 * j + 4]
+        al_loc = rows[5 * j]
         qk = y[o + 3 + j]
         qd = y[zo + 2 + j]
         for a in range(3):
@@ -286,7 +277,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
                 R[k - 1, a, 0] * po[0] + R[k - 1, a, 1] * po[1] + R[k - 1, a, 2] * po[2]
             )
             ax[k, a] = Rpre[a, 0] * al_loc[0] + Rpre[a, 1] * al_loc[1] + Rpre[a, 2] * al_loc[2]
-        if P.kind[i, j] == 0:
+        if P.ints[i, 2 + j] == 0:
             # Rodrigues: Rot(a, q) = cos q I + sin q [a]× + (1 − cos q) a aᵀ (a in the child frame)
             cq = math.cos(qk)
             sq = math.sin(qk)
@@ -318,7 +309,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
         _cross(om[k - 1], wxr, dd)
         for a in range(3):
             ac[k, a] = ac[k - 1, a] + u[a] + dd[a]
-        if P.kind[i, j] == 0:
+        if P.ints[i, 2 + j] == 0:
             for a in range(3):
                 u[a] = ax[k, a] * qd
             _cross(om[k - 1], u, dd)
@@ -334,16 +325,20 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
                 al[k, a] = al[k - 1, a]
                 ac[k, a] += 2.0 * dd[a]
     # body wrenches and inertias about O_p (Newton–Euler at ζ̇ = 0, gravity (0, 0, −g))
-    cm, ch, cI, cF, cN = W.cm, W.ch, W.cI, W.cF, W.cN
-    Iw = W.tmpR[2]
+    cm = B[:, 14, 0]
+    ch = B[:, 8, :]
+    cI = B[:, 9:12, :]
+    cF = B[:, 12, :]
+    cN = B[:, 13, :]
+    Iw = W.small[14:17]
     cb = t[4]
     F = t[5]
     Nb = t[6]
     pot = 0.0
     for k in range(nb):
-        m = P.mass[i, k]
-        Ic = P.inertia[i, k]
-        cl = P.com[i, k]
+        m = rows[base_b + 5 * k, 0]
+        Ic = rows[base_b + 5 * k + 2 : base_b + 5 * k + 5]
+        cl = rows[base_b + 5 * k + 1]
         for a in range(3):
             dd[a] = R[k, a, 0] * cl[0] + R[k, a, 1] * cl[1] + R[k, a, 2] * cl[2]
             cb[a] = p[k, a] + dd[a]
@@ -378,7 +373,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
                 cI[k, a, b] = Iw[a, b] - m * cb[a] * cb[b]
             cI[k, a, a] += m * c2
         pot += m * g * cb[2]
-    W.pot[i] = pot
+    W.vec[i, 6, 0] = pot
     # composites: sums from the tip down (common reference point O_p)
     for k in range(nb - 1, 0, -1):
         cm[k - 1] += cm[k]
@@ -389,7 +384,8 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
             for b in range(3):
                 cI[k - 1, a, b] += cI[k, a, b]
     # motion subspace columns at O_p
-    sw, sv = W.sw, W.sv
+    sw = B[:, 15, :]
+    sv = B[:, 16, :]
     for a in range(3):
         sw[0, a] = 0.0
         sv[1, a] = 0.0
@@ -400,7 +396,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     sw[1, 2] = 1.0
     for k in range(1, nb):
         jj = k + 1
-        if P.kind[i, k - 1] == 0:
+        if P.ints[i, 1 + k] == 0:
             for a in range(3):
                 sw[jj, a] = ax[k, a]
             _cross(p[k], ax[k], u)
@@ -411,8 +407,8 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
                 sw[jj, a] = 0.0
                 sv[jj, a] = ax[k, a]
     # M_ij = s_iᵀ I^c_{β(j)} s_j and b_j = s_jᵀ (N^c, F^c)_{β(j)}
-    M = W.M[i]
-    bb = W.b[i]
+    M = W.rob[i, :, :ndm]
+    bb = W.jac[i, 4]
     Lm = t[7]
     for jj in range(nd):
         beta = 0 if jj < 2 else jj - 1
@@ -437,9 +433,9 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
             val += sw[jj, a] * cN[beta, a] + sv[jj, a] * cF[beta, a]
         bb[jj] = val
     # task: grasp frame E = last link ∘ tip
-    J = W.J[i]
-    tp = P.tip_p[i]
-    tR = P.tip_R[i]
+    J = W.jac[i, 0:4]
+    tp = rows[base_t + 3]
+    tR = rows[base_t : base_t + 3]
     pE = t[4]
     for a in range(3):
         dd[a] = R[n, a, 0] * tp[0] + R[n, a, 1] * tp[1] + R[n, a, 2] * tp[2]
@@ -454,7 +450,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     J[3, 1] = 1.0
     for k in range(1, nb):
         jj = k + 1
-        if P.kind[i, k - 1] == 0:
+        if P.ints[i, 1 + k] == 0:
             for a in range(3):
                 r[a] = pE[a] - p[k, a]
             _cross(ax[k], r, u)
@@ -468,7 +464,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     _cross(om[n], dd, wxr)
     _cross(om[n], wxr, u)
     _cross(al[n], dd, r)
-    Jd = W.Jd[i]
+    Jd = W.vec[i, 0]
     for a in range(3):
         Jd[a] = ac[n, a] + r[a] + u[a]
     Jd[3] = al[n, 2]
@@ -476,7 +472,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     for a in range(2):
         for b in range(2):
             Rj[a, b] = R[n, a, 0] * tR[0, b] + R[n, a, 1] * tR[1, b] + R[n, a, 2] * tR[2, b]
-    pose = W.pose[i]
+    pose = W.vec[i, 1]
     pose[0] = y[o] + pE[0]
     pose[1] = y[o + 1] + pE[1]
     pose[2] = pE[2]
@@ -484,12 +480,12 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
 
 
 # ------------------------------------------------------------------ the closed chain
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrap(e: float) -> float:  # pragma: no cover - compiled
     return (e + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def evaluate(
     P: Params,
     W: Workspace,
@@ -504,31 +500,35 @@ def evaluate(
     forces U (N, nd_max) with the attached grasps ``att`` (N, 0/1): the reduced dynamics of every
     robot, then the elimination onto the payload (:mod:`comanip.compiled`). ``gshift`` (N, 4) is
     added to every γ_i (zero but for the velocity projection). Returns (status, info)."""
-    N = P.n_arm.shape[0]
+    N = P.ints.shape[0]
+    nmax = P.ints.shape[1] - 2
+    base_t = 10 * nmax + 5
+    ndm = W.jac.shape[2]
+    pay = P.glob
     pz = y.shape[0] - 2 * K
     X = y[pz : pz + K]
     V = y[pz + K :]
-    alpha2 = 2.0 * P.gains[1]
-    beta_sq = P.gains[2] * P.gains[2]
-    tol = P.gains[3]
+    alpha2 = 2.0 * P.glob[9]
+    beta_sq = P.glob[10] * P.glob[10]
+    tol = P.glob[11]
     arm_tol = max(ARM_RCOND, tol)
     cb = math.cos(X[3])
     sb = math.sin(X[3])
     wz = V[3]
-    Kp = W.Kp
+    Kp = W.glob[0:4]
     for a in range(K):
         for b in range(K):
             Kp[a, b] = 0.0
-        Kp[a, a] = P.payload[a]
-    kr = W.kr
+        Kp[a, a] = pay[a]
+    kr = W.glob[13:16]
     for a in range(K):
-        kr[0, a] = -P.payload[4 + a]
+        kr[0, a] = -pay[4 + a]
     n_s = 0
     for i in range(N):
         robot_terms(P, W, i, y)
-        n = P.n_arm[i]
+        n = P.ints[i, 0]
         nd = n + 2
-        o = P.q_off[i]
+        o = P.ints[i, 1]
         zo = o + n + 3
         # configuration kinematics: ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, q̇_arm
         v = y[zo]
@@ -536,14 +536,14 @@ def evaluate(
         dy[o + 1] = v * math.sin(y[o + 2])
         for k in range(nd - 1):
             dy[o + 2 + k] = y[zo + 1 + k]
-        M = W.M[i]
+        M = W.rob[i, :, :ndm]
         if not _chol(M, nd):
             return MASS_NOT_PD, float(i)
-        XJ = W.XJ[i]
-        xh = W.xh[i]
-        J = W.J[i]
+        XJ = W.rob[i, :, ndm : ndm + 4]
+        xh = W.rob[i, :, ndm + 4]
+        J = W.jac[i, 0:4]
         for a in range(nd):
-            xh[a] = U[i, a] - W.b[i, a]
+            xh[a] = U[i, a] - W.jac[i, 4, a]
             for b in range(K):
                 XJ[a, b] = J[b, a]
         _chol_solve(M, nd, xh)
@@ -553,15 +553,16 @@ def evaluate(
         if att[i] == 0:
             continue
         # γ_i of eq. (4) with r_i = R_z(β) p_i, e = pose − object grasp pose, ė = Jζ − W_iᵀV_o
-        gp = P.grasp[i]
+        gp = P.rows[i, base_t + 6]
+        gyaw = P.rows[i, base_t + 7, 0]
         rx = cb * gp[0] - sb * gp[1]
         ry = sb * gp[0] + cb * gp[1]
         rz = gp[2]
-        W.rr[i, 0] = rx
-        W.rr[i, 1] = ry
-        W.rr[i, 2] = rz
-        pose = W.pose[i]
-        ci = W.c[i]
+        W.vec[i, 3, 0] = rx
+        W.vec[i, 3, 1] = ry
+        W.vec[i, 3, 2] = rz
+        pose = W.vec[i, 1]
+        ci = W.vec[i, 2]
         for a in range(K):
             jz = 0.0
             for b in range(nd):
@@ -570,12 +571,12 @@ def evaluate(
         e0 = pose[0] - rx - X[0]
         e1 = pose[1] - ry - X[1]
         e2 = pose[2] - rz - X[2]
-        e3 = _wrap(pose[3] - gp[3] - X[3])
+        e3 = _wrap(pose[3] - gyaw - X[3])
         de0 = ci[0] - V[0] + wz * ry
         de1 = ci[1] - V[1] - wz * rx
         de2 = ci[2] - V[2]
         de3 = ci[3] - V[3]
-        Jd = W.Jd[i]
+        Jd = W.vec[i, 0]
         g0 = -Jd[0] - wz * wz * rx - alpha2 * de0 - beta_sq * e0
         g1 = -Jd[1] - wz * wz * ry - alpha2 * de1 - beta_sq * e1
         g2 = -Jd[2] - alpha2 * de2 - beta_sq * e2
@@ -585,7 +586,8 @@ def evaluate(
         g2 += gshift[i, 2]
         g3 += gshift[i, 3]
         # A = J M⁻¹ Jᵀ, c = J M⁻¹ h − γ
-        A = W.A[i]
+        A = W.mat[i, 0:4]
+        Ainv = W.mat[i, 4:8]
         for a in range(K):
             s = 0.0
             for k in range(nd):
@@ -603,20 +605,20 @@ def evaluate(
         # Scaled by diag(A_i + W_iᵀ M_o⁻¹ W_i), not by diag(A_i) alone: a direction the arm
         # cannot move in (A_i's row ≈ 0, e.g. z at q2 = ±π/2) would look regular after
         # Jacobi scaling by its own vanishing diagonal.
-        d4 = W.d4
-        d4[0] = A[0, 0] + 1.0 / P.payload[0] + ry * ry / P.payload[3]
-        d4[1] = A[1, 1] + 1.0 / P.payload[1] + rx * rx / P.payload[3]
-        d4[2] = A[2, 2] + 1.0 / P.payload[2]
-        d4[3] = A[3, 3] + 1.0 / P.payload[3]
-        rc = _spd_inverse_rcond(A, K, W.Ainv[i], W.L4, d4)
+        d4 = W.glob[12]
+        d4[0] = A[0, 0] + 1.0 / pay[0] + ry * ry / pay[3]
+        d4[1] = A[1, 1] + 1.0 / pay[1] + rx * rx / pay[3]
+        d4[2] = A[2, 2] + 1.0 / pay[2]
+        d4[3] = A[3, 3] + 1.0 / pay[3]
+        rc = _spd_inverse_rcond(A, K, Ainv, W.glob[8:12], d4)
         if rc < arm_tol:
             W.S[n_s] = i
             n_s += 1
             continue
         # eliminate f_i = A⁻¹ (c_i − W_iᵀ a):  K += W_i A⁻¹ W_iᵀ,  r += W_i A⁻¹ c_i
-        _accumulate(W.Ainv[i], ci, rx, ry, Kp, kr[0])
+        _accumulate(Ainv, ci, rx, ry, Kp, kr[0])
     # the payload block
-    Kf = W.Kf
+    Kf = W.glob[4:8]
     for a in range(K):
         for b in range(K):
             Kf[a, b] = Kp[a, b]
@@ -633,27 +635,28 @@ def evaluate(
             return CHAIN_SINGULAR, rc
     # wrenches of the eliminated robots, then every robot's ζ̇
     for i in range(N):
-        n = P.n_arm[i]
+        n = P.ints[i, 0]
         nd = n + 2
-        zo = P.q_off[i] + n + 3
+        zo = P.ints[i, 1] + n + 3
         if att[i] != 0:
             is_s = False
             for k in range(n_s):
                 if W.S[k] == i:
                     is_s = True
             if not is_s:
-                rx = W.rr[i, 0]
-                ry = W.rr[i, 1]
-                w0 = W.c[i, 0] - (acc[0] - acc[3] * ry)
-                w1 = W.c[i, 1] - (acc[1] + acc[3] * rx)
-                w2 = W.c[i, 2] - acc[2]
-                w3 = W.c[i, 3] - acc[3]
-                Ai = W.Ainv[i]
+                rx = W.vec[i, 3, 0]
+                ry = W.vec[i, 3, 1]
+                ci = W.vec[i, 2]
+                w0 = ci[0] - (acc[0] - acc[3] * ry)
+                w1 = ci[1] - (acc[1] + acc[3] * rx)
+                w2 = ci[2] - acc[2]
+                w3 = ci[3] - acc[3]
+                Ai = W.mat[i, 4:8]
                 for a in range(K):
                     F[i, a] = Ai[a, 0] * w0 + Ai[a, 1] * w1 + Ai[a, 2] * w2 + Ai[a, 3] * w3
-        XJ = W.XJ[i]
+        XJ = W.rob[i, :, ndm : ndm + 4]
         for a in range(nd):
-            s = W.xh[i, a]
+            s = W.rob[i, a, ndm + 4]
             for b in range(K):
                 s -= XJ[a, b] * F[i, b]
             dy[zo + a] = s
@@ -666,7 +669,7 @@ def evaluate(
     return OK, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _accumulate(
     Ai: np.ndarray, ci: np.ndarray, rx: float, ry: float, Kp: np.ndarray, kr: np.ndarray
 ) -> None:  # pragma: no cover - compiled
@@ -693,7 +696,7 @@ def _accumulate(
         kr[a] += b0 * ci[0] + b1 * ci[1] + b2 * ci[2] + b3 * ci[3]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dense_fallback(
     P: Params, W: Workspace, n_s: int, F: np.ndarray, acc: np.ndarray
 ) -> float:  # pragma: no cover - compiled
@@ -702,7 +705,7 @@ def _dense_fallback(
     ``a = K⁻¹ (r + W_S f_S)``. Writes F rows of S and acc; returns the reciprocal condition
     number of the Jacobi-scaled system (0 when it is not positive definite)."""
     m = K * n_s
-    Kf = W.Kf
+    Kf = W.glob[4:8]
     Kinv = np.zeros((K, K))
     for a in range(K):
         Kinv[a, a] = 1.0
@@ -713,8 +716,8 @@ def _dense_fallback(
         i = W.S[s]
         for a in range(K):
             Wt[K * s + a, a] = 1.0
-        Wt[K * s + 0, 3] = -W.rr[i, 1]
-        Wt[K * s + 1, 3] = W.rr[i, 0]
+        Wt[K * s + 0, 3] = -W.vec[i, 3, 1]
+        Wt[K * s + 1, 3] = W.vec[i, 3, 0]
     WK = np.zeros((m, K))
     for a in range(m):
         for b in range(K):
@@ -726,13 +729,13 @@ def _dense_fallback(
             for k in range(K):
                 G[a, b] += WK[a, k] * Wt[b, k]
     rhs = np.empty(m)
-    kr0 = W.kr[0]
+    kr0 = W.glob[13]
     for s in range(n_s):
         i = W.S[s]
         for a in range(K):
             for b in range(K):
-                G[K * s + a, K * s + b] += W.A[i, a, b]
-            val = W.c[i, a]
+                G[K * s + a, K * s + b] += W.mat[i, a, b]
+            val = W.vec[i, 2, a]
             for k in range(K):
                 val -= WK[K * s + a, k] * kr0[k]
             rhs[K * s + a] = val
@@ -741,7 +744,7 @@ def _dense_fallback(
     for a in range(m):
         dG[a] = G[a, a]
     rc = _spd_inverse_rcond(G, m, Ginv, np.empty((m, m)), dG)
-    if rc < P.gains[3]:
+    if rc < P.glob[11]:
         return rc
     rr = np.empty(K)
     for a in range(K):
@@ -765,7 +768,7 @@ def _dense_fallback(
 
 
 # ------------------------------------------------------------------ integration
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step(
     P: Params,
     W: Workspace,
@@ -780,37 +783,37 @@ def step(
     """One step of ``dt`` with U held: classic RK4 (method 0) or semi-implicit Euler (1, the
     velocities first, then the configuration with the new velocities). Writes y_new and the
     first stage's wrenches F0. Returns (status, stage 0..3 that failed, info)."""
-    k1, k2, k3, k4, ys = W.k1, W.k2, W.k3, W.k4, W.ys
+    ks = W.stages
+    ys = W.stages[4]
     n = y.shape[0]
-    st, info = evaluate(P, W, y, U, att, k1, F0, W.gz)
-    if st != OK:
-        return st, 0, info
+    n_stages = 4 if method == RK4 else 1
+    # One call site of evaluate (LLVM inlines it once, not four times: compile time); the
+    # first stage's wrenches go to F0, the later ones to scratch.
+    for stage in range(n_stages):
+        if stage > 0:
+            h = dt if stage == 3 else 0.5 * dt
+            prev = ks[stage - 1]
+            for a in range(n):
+                ys[a] = y[a] + h * prev[a]
+        src = y if stage == 0 else ys
+        F_out = F0 if stage == 0 else W.aux[0]
+        st, info = evaluate(P, W, src, U, att, ks[stage], F_out, W.aux[1])
+        if st != OK:
+            return st, stage, info
+    k1 = ks[0]
     if method == RK4:
-        h2 = 0.5 * dt
-        for a in range(n):
-            ys[a] = y[a] + h2 * k1[a]
-        st, info = evaluate(P, W, ys, U, att, k2, W.Fs, W.gz)
-        if st != OK:
-            return st, 1, info
-        for a in range(n):
-            ys[a] = y[a] + h2 * k2[a]
-        st, info = evaluate(P, W, ys, U, att, k3, W.Fs, W.gz)
-        if st != OK:
-            return st, 2, info
-        for a in range(n):
-            ys[a] = y[a] + dt * k3[a]
-        st, info = evaluate(P, W, ys, U, att, k4, W.Fs, W.gz)
-        if st != OK:
-            return st, 3, info
+        k2 = ks[1]
+        k3 = ks[2]
+        k4 = ks[3]
         h6 = dt / 6.0
         for a in range(n):
             y_new[a] = y[a] + h6 * (k1[a] + 2.0 * (k2[a] + k3[a]) + k4[a])
         return OK, 0, 0.0
     for a in range(n):
         y_new[a] = y[a]
-    for i in range(P.n_arm.shape[0]):
-        na = P.n_arm[i]
-        o = P.q_off[i]
+    for i in range(P.ints.shape[0]):
+        na = P.ints[i, 0]
+        o = P.ints[i, 1]
         zo = o + na + 3
         for a in range(na + 2):
             y_new[zo + a] += dt * k1[zo + a]
@@ -827,7 +830,7 @@ def step(
     return OK, 0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plant_advance(
     P: Params,
     W: Workspace,
@@ -852,8 +855,8 @@ def plant_advance(
     return OK, n_steps, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def all_robot_terms(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: no cover
     """:func:`robot_terms` of every robot (for energy, Jacobians, poses and reports)."""
-    for i in range(P.n_arm.shape[0]):
+    for i in range(P.ints.shape[0]):
         robot_terms(P, W, i, y)

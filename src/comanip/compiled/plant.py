@@ -43,114 +43,61 @@ def build_params(
     baumgarte: tuple[float, float],
     singularity_tolerance: float,
 ) -> tuple[kern.Params, int]:
-    """The flat parameter arrays of the kernels from the frozen descriptions, and the size of
-    the flat state ``y = [q_1, ζ_1, ..., q_N, ζ_N, X_o, V_o]``."""
+    """The flat parameter arrays of the kernels (layout: :class:`_kernels.Params`) from the
+    frozen descriptions, and the size of the flat state ``y = [q_1, ζ_1, ..., q_N, ζ_N, X_o,
+    V_o]``."""
     N = len(robots)
     nmax = max(r.n_joints for r in robots)
-    n_arm = np.array([r.n_joints for r in robots], dtype=np.int64)
-    q_off = np.zeros(N, dtype=np.int64)
+    ints = np.zeros((N, 2 + nmax), dtype=np.int64)
+    rows = np.zeros((N, 10 * nmax + 13, 3))
+    base_b = 5 * nmax
+    base_t = 10 * nmax + 5
     o = 0
     for i, r in enumerate(robots):
-        q_off[i] = o
+        ints[i, 0] = r.n_joints
+        ints[i, 1] = o
         o += r.nq + r.n_dof
-    kind = np.zeros((N, nmax), dtype=np.int64)
-    axis = np.zeros((N, nmax, 3))
-    origin_R = np.zeros((N, nmax, 3, 3))
-    origin_p = np.zeros((N, nmax, 3))
-    mass = np.zeros((N, nmax + 1))
-    com = np.zeros((N, nmax + 1, 3))
-    inertia = np.zeros((N, nmax + 1, 3, 3))
-    tip_R = np.zeros((N, 3, 3))
-    tip_p = np.zeros((N, 3))
-    wheel = np.zeros((N, 2, 2))
-    grasp = np.zeros((N, 4))
-    for i, r in enumerate(robots):
         for k, joint in enumerate(r.arm.joints):
-            kind[i, k] = 1 if joint.prismatic else 0
-            axis[i, k] = joint.axis
+            ints[i, 2 + k] = 1 if joint.prismatic else 0
+            rows[i, 5 * k] = joint.axis
             if k == 0:  # joint 1 sits at mount ∘ origin in the platform frame
-                origin_R[i, k] = r.mount.R @ joint.origin.R
-                origin_p[i, k] = r.mount.p + r.mount.R @ joint.origin.p
+                rows[i, 1:4] = r.mount.R @ joint.origin.R
+                rows[i, 4] = r.mount.p + r.mount.R @ joint.origin.p
             else:
-                origin_R[i, k] = joint.origin.R
-                origin_p[i, k] = joint.origin.p
+                rows[i, 5 * k + 1 : 5 * k + 4] = joint.origin.R
+                rows[i, 5 * k + 4] = joint.origin.p
         for b, body in enumerate(r.body_inertias()):
-            mass[i, b] = body.mass
-            com[i, b] = body.com
-            inertia[i, b] = body.inertia
-        tip_R[i] = r.arm.tip.R
-        tip_p[i] = r.arm.tip.p
-        wheel[i] = r.platform.wheel_map()
-        grasp[i, :3] = payload.grasps[i].position
-        grasp[i, 3] = payload.grasps[i].yaw
+            rows[i, base_b + 5 * b, 0] = body.mass
+            rows[i, base_b + 5 * b + 1] = body.com
+            rows[i, base_b + 5 * b + 2 : base_b + 5 * b + 5] = body.inertia
+        rows[i, base_t : base_t + 3] = r.arm.tip.R
+        rows[i, base_t + 3] = r.arm.tip.p
+        rows[i, base_t + 4 : base_t + 6, :2] = r.platform.wheel_map()
+        rows[i, base_t + 6] = payload.grasps[i].position
+        rows[i, base_t + 7, 0] = payload.grasps[i].yaw
     m = payload.inertia.mass
-    pay = np.array([m, m, m, payload.inertia.inertia[2, 2], 0.0, 0.0, m * gravity, 0.0])
-    gains = np.array([gravity, baumgarte[0], baumgarte[1], singularity_tolerance])
-    params = kern.Params(
-        n_arm,
-        q_off,
-        kind,
-        axis,
-        origin_R,
-        origin_p,
-        mass,
-        com,
-        inertia,
-        tip_R,
-        tip_p,
-        wheel,
-        grasp,
-        pay,
-        gains,
+    glob = np.array(
+        [m, m, m, payload.inertia.inertia[2, 2], 0.0, 0.0, m * gravity, 0.0, gravity]
+        + list(baumgarte)
+        + [singularity_tolerance]
     )
-    return params, o + 2 * _K
+    return kern.Params(ints, rows, glob), o + 2 * _K
 
 
 def _workspace(N: int, nmax: int, size: int) -> kern.Workspace:
-    nb = nmax + 1
+    """Scratch arrays (layout: :class:`_kernels.Workspace`)."""
     nd = nmax + 2
     return kern.Workspace(
-        R=np.zeros((nb, 3, 3)),
-        p=np.zeros((nb, 3)),
-        om=np.zeros((nb, 3)),
-        al=np.zeros((nb, 3)),
-        ac=np.zeros((nb, 3)),
-        ax=np.zeros((nb, 3)),
-        cm=np.zeros(nb),
-        ch=np.zeros((nb, 3)),
-        cI=np.zeros((nb, 3, 3)),
-        cF=np.zeros((nb, 3)),
-        cN=np.zeros((nb, 3)),
-        sw=np.zeros((nd, 3)),
-        sv=np.zeros((nd, 3)),
-        tmp=np.zeros((8, 3)),
-        tmpR=np.zeros((3, 3, 3)),
-        M=np.zeros((N, nd, nd)),
-        b=np.zeros((N, nd)),
-        J=np.zeros((N, _K, nd)),
-        Jd=np.zeros((N, _K)),
-        pose=np.zeros((N, _K)),
-        pot=np.zeros(N),
-        XJ=np.zeros((N, nd, _K)),
-        xh=np.zeros((N, nd)),
-        A=np.zeros((N, _K, _K)),
-        Ainv=np.zeros((N, _K, _K)),
-        c=np.zeros((N, _K)),
-        rr=np.zeros((N, _K)),
-        f=np.zeros((N, _K)),
-        Kp=np.zeros((_K, _K)),
-        Kf=np.zeros((_K, _K)),
-        L4=np.zeros((_K, _K)),
-        d4=np.zeros(_K),
-        kr=np.zeros((3, _K)),
+        body=np.zeros((nd, 17, 3)),
+        small=np.zeros((17, 3)),
+        rob=np.zeros((N, nd, nd + 5)),
+        jac=np.zeros((N, 5, nd)),
+        vec=np.zeros((N, 7, _K)),
+        mat=np.zeros((N, 8, _K)),
+        glob=np.zeros((16, _K)),
         S=np.zeros(N, dtype=np.int64),
-        k1=np.zeros(size),
-        k2=np.zeros(size),
-        k3=np.zeros(size),
-        k4=np.zeros(size),
-        ys=np.zeros(size),
-        Fs=np.zeros((N, _K)),
-        gz=np.zeros((N, _K)),
+        stages=np.zeros((5, size)),
+        aux=np.zeros((2, N, _K)),
     )
 
 
@@ -227,7 +174,9 @@ class CompiledPlant:
         self._work = _workspace(self.n_robots, self._nmax - 2, self._size)
         self._nq = tuple(r.nq for r in robots)
         self._nd = tuple(r.n_dof for r in robots)
-        self._offsets = tuple(int(o) for o in self._params.q_off)
+        self._offsets = tuple(int(o) for o in self._params.ints[:, 1])
+        self._wheel = np.array([r.platform.wheel_map() for r in robots])
+        self._grasp = np.array([[*g.position, g.yaw] for g in payload.grasps])
         self._o_payload = self._size - 2 * _K
         m = payload.inertia.mass
         self._M_o = np.array([m, m, m, payload.inertia.inertia[2, 2]])
@@ -371,7 +320,7 @@ class CompiledPlant:
                 raise DimensionError(f"tau[{i}] must have shape ({n},), got {t.shape}")
             if not np.all(np.isfinite(t)):
                 raise ConfigError(f"tau[{i}] must be finite, got {t.tolist()}")
-            Bw = self._params.wheel[i]
+            Bw = self._wheel[i]
             U[i, 0] = Bw[0, 0] * t[0] + Bw[0, 1] * t[1]
             U[i, 1] = Bw[1, 0] * t[0] + Bw[1, 1] * t[1]
             U[i, 2:n] = t[2:]
@@ -407,7 +356,7 @@ class CompiledPlant:
         dy = np.empty(self._size)
         F = np.zeros((self.n_robots, _K))
         status, info = kern.evaluate(
-            self._params, self._work, y, U, self._att(att), dy, F, self._work.gz
+            self._params, self._work, y, U, self._att(att), dy, F, self._work.aux[1]
         )
         if status != kern.OK:
             self._raise(int(status), float(info), t)
@@ -485,20 +434,20 @@ class CompiledPlant:
         """``(M_r, b_r)`` of robot i (eq. 1), gravity included."""
         w = self._terms_of(i, q_i, zeta_i)
         n = self._nd[int(i)]
-        return w.M[i, :n, :n].copy(), w.b[i, :n].copy()
+        return w.rob[i, :n, :n].copy(), w.jac[i, 4, :n].copy()
 
     def grasp_jacobian(self, i: int, q_i: ArrayLike) -> FloatArray:
         """Task Jacobian J_i (4, n_dof) of robot i's grasp frame (eq. 2)."""
         w = self._terms_of(i, q_i, None)
-        return w.J[i, :, : self._nd[int(i)]].copy()
+        return w.jac[i, 0:4, : self._nd[int(i)]].copy()
 
     def grasp_drift(self, i: int, q_i: ArrayLike, zeta_i: ArrayLike) -> FloatArray:
         """``J̇_i ζ_i`` (4,) of robot i (eq. 2)."""
-        return np.array(self._terms_of(i, q_i, zeta_i).Jd[i], dtype=np.float64)
+        return np.array(self._terms_of(i, q_i, zeta_i).vec[i, 0], dtype=np.float64)
 
     def grasp_pose(self, i: int, q_i: ArrayLike) -> FloatArray:
         """Task pose ``(x, y, z, yaw)`` of robot i's grasp frame (world)."""
-        return np.array(self._terms_of(i, q_i, None).pose[i], dtype=np.float64)
+        return np.array(self._terms_of(i, q_i, None).vec[i, 1], dtype=np.float64)
 
     def inverse_dynamics(
         self, i: int, q_i: ArrayLike, zeta_i: ArrayLike, dzeta_i: ArrayLike, f_i: ArrayLike
@@ -509,7 +458,7 @@ class CompiledPlant:
         f = _as_array(f_i, (_K,), "f_i")
         w = self._terms_of(k, q_i, zeta_i)
         n = self._nd[k]
-        return np.asarray(w.M[k, :n, :n] @ dz + w.b[k, :n] + w.J[k, :, :n].T @ f)
+        return np.asarray(w.rob[k, :n, :n] @ dz + w.jac[k, 4, :n] + w.jac[k, 0:4, :n].T @ f)
 
     def actuator_torques(self, i: int, u: ArrayLike) -> FloatArray:
         """Actuator torques τ with ``Bᵀ τ = u`` (DESIGN §3)."""
@@ -528,10 +477,12 @@ class CompiledPlant:
         kin = 0.0
         for i, (z, n) in enumerate(zip(state.zeta, self._nd, strict=True)):
             zz = np.asarray(z, dtype=float)
-            kin += 0.5 * float(zz @ w.M[i, :n, :n] @ zz)
+            kin += 0.5 * float(zz @ w.rob[i, :n, :n] @ zz)
         V = np.asarray(state.V_o, dtype=float)
         kin += 0.5 * float(np.sum(self._M_o * V * V))
-        pot = float(np.sum(w.pot)) + self.payload.inertia.mass * self.gravity * float(state.X_o[2])
+        pot = float(np.sum(w.vec[:, 6, 0])) + self.payload.inertia.mass * self.gravity * float(
+            state.X_o[2]
+        )
         return Energy(kin, pot)
 
     def actuator_power(self, state: PlantState, tau: Sequence[ArrayLike]) -> float:
@@ -545,14 +496,14 @@ class CompiledPlant:
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Lever arms r_i, object grasp poses and W_iᵀ V_o (4-DoF), as the Pinocchio plant."""
         c, s = np.cos(X[3]), np.sin(X[3])
-        P = self._params.grasp[:, :3]
+        P = self._grasp[:, :3]
         r = np.empty_like(P)
         r[:, 0] = c * P[:, 0] - s * P[:, 1]
         r[:, 1] = s * P[:, 0] + c * P[:, 1]
         r[:, 2] = P[:, 2]
         poses = np.empty((self.n_robots, _K))
         poses[:, :3] = X[:3] + r
-        poses[:, 3] = X[3] + self._params.grasp[:, 3]
+        poses[:, 3] = X[3] + self._grasp[:, 3]
         vel = np.empty((self.n_robots, _K))
         vel[:, :3] = V[:3]
         vel[:, 0] -= V[3] * r[:, 1]
@@ -566,7 +517,7 @@ class CompiledPlant:
         y = self._pack(state)
         kern.all_robot_terms(self._params, self._work, y)
         _, poses, _ = self._object_geometry(np.asarray(state.X_o, float), np.zeros(_K))
-        res = self._work.pose - poses
+        res = self._work.vec[:, 1] - poses
         res[:, 3] = wrap_angle(res[:, 3])
         res[~np.array(state.attached, dtype=bool)] = 0.0
         return np.asarray(res)
@@ -581,7 +532,7 @@ class CompiledPlant:
         err = np.zeros((self.n_robots, _K))
         for i, n in enumerate(self._nd):
             if state.attached[i]:
-                err[i] = self._work.J[i, :, :n] @ np.asarray(state.zeta[i], float) - vel[i]
+                err[i] = self._work.jac[i, 0:4, :n] @ np.asarray(state.zeta[i], float) - vel[i]
         return err
 
     def lateral_velocities(self, state: PlantState) -> FloatArray:
