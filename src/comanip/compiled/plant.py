@@ -76,10 +76,10 @@ def build_params(
         rows[i, base_t + 6] = payload.grasps[i].position
         rows[i, base_t + 7, 0] = payload.grasps[i].yaw
     m = payload.inertia.mass
+    alpha, beta = baumgarte
+    i_zz = payload.inertia.inertia[2, 2]
     glob = np.array(
-        [m, m, m, payload.inertia.inertia[2, 2], 0.0, 0.0, m * gravity, 0.0, gravity]
-        + list(baumgarte)
-        + [singularity_tolerance]
+        [m, m, m, i_zz, 0.0, 0.0, m * gravity, 0.0, gravity, alpha, beta, singularity_tolerance]
     )
     return kern.Params(ints, rows, glob), o + 2 * _K
 
