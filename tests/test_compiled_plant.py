@@ -393,12 +393,23 @@ def test_lateral_velocity_is_zero_and_measure_matches():
 
 
 # ---------------------------------------------------------------------------- closed loop
+# Scenarios whose grasp event comes after the first second: the event moved to t = 0.5 s so that
+# the 1 s comparison includes it (attach, payload change, release).
+EVENT_AT_HALF_SECOND = {"join_midway", "join_midway_force_feedback", "payload_triples"}
+EVENT_AT_HALF_SECOND |= {"three_robots_one_fails"}
+
+
 def run_scenario_on(name, engine, duration=1.0):
     from comanip.scenario import build, load_scenario
     from comanip.scenario.run import run_scenario
 
-    sc = load_scenario(name, [f"scenario.duration={duration}", f'plant.engine="{engine}"'])
-    return run_scenario(build(sc), progress=False)
+    sets = [f"scenario.duration={duration}", f'plant.engine="{engine}"']
+    if name in EVENT_AT_HALF_SECOND:
+        sets.append("events[0].time=0.5")
+    result = run_scenario(build(load_scenario(name, sets)), progress=False)
+    if name in EVENT_AT_HALF_SECOND:
+        assert len(result.meta["events"]) == 1, result.meta["events"]
+    return result
 
 
 def assert_same_trajectory(a, b, tol=1e-9):
