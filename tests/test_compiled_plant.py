@@ -447,6 +447,26 @@ def test_closed_loop_builtin_scenarios_equal_pinocchio_for_1s(name):
     assert_same_trajectory(run_scenario_on(name, "compiled"), run_scenario_on(name, "pinocchio"))
 
 
+def test_command_line_backend_switch(tmp_path):
+    """``comanip run --backend compiled`` sets plant.engine (recorded in meta["plant"]);
+    ``comanip compare --backend`` takes it too; an unknown backend is a usage error (exit 2)."""
+    import io
+    import json
+
+    from comanip.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    args = ["run", "brahmi2013", "--backend", "compiled", "--set", "scenario.duration=0.02"]
+    code = main([*args, "--out", str(tmp_path / "run"), "--no-plots"], stdout=out, stderr=err)
+    assert code == 0, err.getvalue()
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text(encoding="utf-8"))
+    assert meta["plant"] == "compiled"
+    err = io.StringIO()
+    code = main(["compare", "brahmi2013", "--backend", "bullet"], stdout=out, stderr=err)
+    assert code == 2
+    assert err.getvalue().count("\n") == 1 and "--backend" in err.getvalue()
+
+
 # ---------------------------------------------------------------------------- independence
 def test_compiled_plant_and_controllers_share_no_module():
     """comanip.compiled is plant-side: it imports nothing of comanip.control, and no

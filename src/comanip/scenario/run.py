@@ -148,6 +148,8 @@ def run_scenario(
             built, controller, stop=stop, progress=progress, progress_file=progress_file, meta=meta
         )
     plant: Plant[PlantState] = built.plant  # mypy checks that both own plants conform
+    if sc.plant.engine == "compiled":  # recorded like the MuJoCo plant's meta["plant"]
+        meta = {"plant": "compiled", **(dict(meta) if meta else {})}
     return run_on_plant(
         built,
         plant,
