@@ -860,3 +860,35 @@ def all_robot_terms(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: 
     """:func:`robot_terms` of every robot (for energy, Jacobians, poses and reports)."""
     for i in range(P.ints.shape[0]):
         robot_terms(P, W, i, y)
+
+
+@njit(cache=True, error_model="numpy")
+def grasp_residuals(
+    P: Params, W: Workspace, y: np.ndarray, att: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Grasp residuals (N, 4) exactly as :meth:`comanip.plant.Plant.grasp_residual`: the robot
+    grasp-frame pose minus the object's grasp pose ``(X_o[:3] + R_z(β) p_i, β + yaw_i)``, the
+    yaw wrapped to [−π, π) as :func:`comanip.spatial.wrap_angle`; zero rows for released
+    grasps (what the loop's state guard needs every step, without Python per robot)."""
+    N = P.ints.shape[0]
+    nmax = P.ints.shape[1] - 2
+    base_t = 10 * nmax + 5
+    pz = y.shape[0] - 2 * K
+    cb = math.cos(y[pz + 3])
+    sb = math.sin(y[pz + 3])
+    for i in range(N):
+        for a in range(K):
+            out[i, a] = 0.0
+        if att[i] == 0:
+            continue
+        robot_terms(P, W, i, y)
+        gp = P.rows[i, base_t + 6]
+        pose = W.vec[i, 1]
+        out[i, 0] = pose[0] - (y[pz] + (cb * gp[0] - sb * gp[1]))
+        out[i, 1] = pose[1] - (y[pz + 1] + (sb * gp[0] + cb * gp[1]))
+        out[i, 2] = pose[2] - (y[pz + 2] + gp[2])
+        w = (pose[3] - (y[pz + 3] + P.rows[i, base_t + 7, 0]) + math.pi) % (2.0 * math.pi)
+        w -= math.pi
+        if w >= math.pi:  # just below −π the modulo rounds up to 2π (spatial.wrap_angle)
+            w -= 2.0 * math.pi
+        out[i, 3] = w

@@ -26,7 +26,6 @@ from comanip.plant import (
 from comanip.rigid_body import RigidBodyInertia
 from comanip.robots.description import MobileManipulator
 from comanip.signals import Measurement
-from comanip.spatial import wrap_angle
 
 __all__ = ["CompiledPlant", "build_params"]
 
@@ -181,6 +180,7 @@ class CompiledPlant:
         m = payload.inertia.mass
         self._M_o = np.array([m, m, m, payload.inertia.inertia[2, 2]])
         self._U = np.zeros((self.n_robots, self._nmax))
+        self._att_cache: dict[tuple[bool, ...], NDArray[np.int64]] = {}
         self._F = np.zeros((self.n_robots, _K))
 
     # ------------------------------------------------------------------ construction
@@ -318,17 +318,21 @@ class CompiledPlant:
             t = np.asarray(ti, dtype=float)
             if t.shape != (n,):
                 raise DimensionError(f"tau[{i}] must have shape ({n},), got {t.shape}")
-            if not np.all(np.isfinite(t)):
-                raise ConfigError(f"tau[{i}] must be finite, got {t.tolist()}")
-            Bw = self._wheel[i]
-            U[i, 0] = Bw[0, 0] * t[0] + Bw[0, 1] * t[1]
-            U[i, 1] = Bw[1, 0] * t[0] + Bw[1, 1] * t[1]
+            U[i, :2] = self._wheel[i] @ t[:2]
             U[i, 2:n] = t[2:]
+        if not np.isfinite(U).all():  # one check for all robots; the message names the first
+            i = int(np.flatnonzero(~np.isfinite(U).all(axis=1))[0])
+            raise ConfigError(f"tau[{i}] must be finite, got {np.asarray(tau[i]).tolist()}")
         return U
 
-    @staticmethod
-    def _att(attached: tuple[bool, ...]) -> NDArray[np.int64]:
-        return np.array(attached, dtype=np.int64)
+    def _att(self, attached: tuple[bool, ...]) -> NDArray[np.int64]:
+        """The attached flags as the kernels' int64 array, cached per pattern."""
+        hit = self._att_cache.get(attached)
+        if hit is None:
+            hit = np.array(attached, dtype=np.int64)
+            hit.setflags(write=False)
+            self._att_cache[attached] = hit
+        return hit
 
     def _raise(self, status: int, info: float, t: float) -> None:
         if status == kern.MASS_NOT_PD:
@@ -515,12 +519,9 @@ class CompiledPlant:
         """(N, 4): robot grasp-frame pose minus the object's grasp pose (yaw wrapped to
         [−π, π)); zero rows for released grasps (:meth:`comanip.plant.Plant.grasp_residual`)."""
         y = self._pack(state)
-        kern.all_robot_terms(self._params, self._work, y)
-        _, poses, _ = self._object_geometry(np.asarray(state.X_o, float), np.zeros(_K))
-        res = self._work.vec[:, 1] - poses
-        res[:, 3] = wrap_angle(res[:, 3])
-        res[~np.array(state.attached, dtype=bool)] = 0.0
-        return np.asarray(res)
+        out = np.empty((self.n_robots, _K))
+        kern.grasp_residuals(self._params, self._work, y, self._att(state.attached), out)
+        return out
 
     def grasp_velocity_error(self, state: PlantState) -> FloatArray:
         """(N, 4): ``J_i ζ_i − W_iᵀ V_o`` per attached grasp (zero rows for released ones)."""
