@@ -34,18 +34,11 @@ from comanip.control import (
     make_controller,
     vdc_recursion,
 )
-from comanip.control._batch import (
-    ChainBatch,
-    grasp_kinematics_4dof,
-    load_share_4dof,
-    regressor_batch,
-)
 from comanip.control.recursion import (
     object_body_motion,
     object_required_velocity,
     object_task_wrench,
     required_reduced_motion,
-    task_jacobian_and_rate,
 )
 from comanip.errors import ConfigError, DimensionError, SingularityError
 from comanip.payload import (
@@ -54,8 +47,6 @@ from comanip.payload import (
     circular_grasps,
     grasp_map_blocks,
     grasp_velocities,
-    grasp_velocity_drift,
-    load_distribution,
 )
 from comanip.plant import Plant
 from comanip.rigid_body import RigidBodyInertia, regressor
@@ -71,7 +62,6 @@ from comanip.robots import (
     chain_motion,
     li_ge_wang_2008,
     task_jacobian,
-    task_jacobian_rate,
 )
 from comanip.signals import Measurement
 from comanip.spatial import rot_x, rot_z
@@ -223,64 +213,7 @@ def test_recursion_checks_shapes() -> None:
         vdc_recursion(robot, np.zeros(5), z, z, z, true_theta(robot), z, K_bodies=np.zeros(3))
 
 
-# --------------------------------------------------------------------------------------------
-# batched kernels against the reference functions
-# --------------------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("kind", ["reference", "lifter"])
-def test_chain_batch_matches_chain_motion(kind: str) -> None:
-    rng = np.random.default_rng(11)
-    make = li_ge_wang_2008 if kind == "reference" else lifter
-    robots = [make(f"r{i}") for i in range(3)]
-    batch = ChainBatch(robots)
-    q = np.array([random_q(r, rng) for r in robots])
-    zeta = rng.normal(size=(3, robots[0].n_dof))
-    zeta_r = rng.normal(size=(3, robots[0].n_dof))
-    batch.kinematics(q, zeta)
-    V_r = np.einsum("gkij,gj->gki", batch.J, zeta_r)
-    D = batch.drift(V_r)
-    task_drift = batch.task_drift(V_r, D)
-    for g, robot in enumerate(robots):
-        ref = chain_motion(robot, q[g], zeta[g], zeta_r[g], np.zeros(robot.n_dof))
-        np.testing.assert_allclose(batch.R_W[g], ref.poses.R_W, atol=1e-14)
-        np.testing.assert_allclose(batch.p_W[g], ref.poses.p_W, atol=1e-14)
-        np.testing.assert_allclose(batch.J[g], ref.J, atol=1e-13)
-        np.testing.assert_allclose(batch.V[g], ref.V, atol=1e-13)
-        np.testing.assert_allclose(D[g], ref.dJ @ zeta_r[g], atol=1e-13)
-        np.testing.assert_allclose(batch.task_jacobian()[g], task_jacobian(robot, q[g]), atol=1e-13)
-        np.testing.assert_allclose(
-            task_drift[g], task_jacobian_rate(robot, q[g], zeta[g]) @ zeta_r[g], atol=1e-13
-        )
-        J_i, dJ_i = task_jacobian_and_rate(ref, 4)
-        np.testing.assert_allclose(J_i, task_jacobian(robot, q[g]), atol=1e-14)
-        np.testing.assert_allclose(dJ_i, task_jacobian_rate(robot, q[g], zeta[g]), atol=1e-13)
-
-
-def test_regressor_batch_matches_rigid_body_regressor() -> None:
-    rng = np.random.default_rng(5)
-    dV, V = rng.normal(size=(40, 6)), rng.normal(size=(40, 6))
-    w, g = rng.normal(size=(40, 3)), rng.normal(size=(40, 3))
-    np.testing.assert_allclose(regressor_batch(dV, V, w, g), regressor(dV, V, w, g), atol=1e-13)
-
-
-def test_payload_kernels_match_payload() -> None:
-    rng = np.random.default_rng(6)
-    payload = Payload(
-        RigidBodyInertia(1.0, np.zeros(3), np.eye(3)), circular_grasps(3, 0.7, 0.1), 4
-    )
-    p = np.array([g.position for g in payload.grasps])
-    for _ in range(5):
-        X = rng.normal(size=4)
-        V, Vx = rng.normal(size=4), rng.normal(size=4)
-        r, W = grasp_kinematics_4dof(p, X, V)
-        np.testing.assert_allclose(W, grasp_map_blocks(payload, X), atol=1e-15)
-        drift = -(Vx[3] * V[3]) * np.column_stack([r[:, :2], np.zeros((3, 2))])
-        np.testing.assert_allclose(drift, grasp_velocity_drift(payload, X, V, Vx), atol=1e-14)
-        alpha = rng.uniform(0.2, 1.0, 3)
-        F = rng.normal(size=4)
-        ref = (load_distribution(payload, X, alpha) @ F).reshape(3, 4)
-        np.testing.assert_allclose(load_share_4dof(W, alpha, F), ref, atol=1e-13)
+# (the compiled kernels against the reference functions: tests/test_control_kernels.py)
 
 
 # --------------------------------------------------------------------------------------------

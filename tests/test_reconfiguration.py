@@ -31,12 +31,12 @@ from comanip.control import (
     default_estimates,
     make_controller,
 )
-from comanip.control._batch import grasp_kinematics_4dof
 from comanip.errors import ConfigError
 from comanip.payload import (
     Payload,
     circular_grasps,
     grasp_map,
+    grasp_map_blocks,
     grasp_poses,
     internal_part,
     internal_wrenches,
@@ -130,7 +130,7 @@ def test_active_load_share_is_the_inverse_of_the_active_grasps_only(n: int) -> N
         active[rng.integers(n)] = True  # at least one grasp holds
         alpha = rng.uniform(0.2, 2.0, n)
         F = rng.normal(size=4)
-        _, W = grasp_kinematics_4dof(np.array([g.position for g in payload.grasps]), X, X)
+        W = grasp_map_blocks(payload, X)
         f = active_load_share(W, alpha, active, F)
         sub = payload.with_grasps(
             tuple(g for g, a in zip(payload.grasps, active, strict=True) if a)
@@ -244,7 +244,7 @@ def test_inactive_robot_feeds_back_its_own_grasp_position() -> None:
     target = grasp_poses(payload, m.X_o)[1]
     e = target - plant.grasp_pose(1, m.q[1])
     e[3] = float(wrap_angle(e[3]))
-    _, W = grasp_kinematics_4dof(np.array([g.position for g in payload.grasps]), m.X_o, m.V_o)
+    W = grasp_map_blocks(payload, m.X_o)
     s_ref = W[1].T @ d.V_o_r + 180.0 * e - plant.grasp_jacobian(1, m.q[1]) @ m.zeta[1]
     np.testing.assert_allclose(d.s[1], s_ref, atol=1e-10)
     assert np.all(d.f_d[1] == 0.0)

@@ -29,25 +29,25 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from comanip.control._batch import ChainBatch, grasp_kinematics_4dof, load_share_4dof
 from comanip.control.base import (
     BodyEstimate,
     ControllerDiagnostics,
     MeasurementContract,
     TruthEstimates,
 )
-from comanip.control.reconfig import GraspActivity, active_load_share
+from comanip.control.reconfig import GraspActivity
 from comanip.control.vdc import PaperVDC, VDCSettings
 from comanip.errors import ConfigError, DimensionError
-from comanip.payload import Payload, grasp_poses
-from comanip.rigid_body import N_PARAMETERS, gravity_wrench
+from comanip.payload import Payload
+from comanip.rigid_body import N_PARAMETERS
 from comanip.robots.description import MobileManipulator
 from comanip.signals import Command, Measurement
-from comanip.spatial import GRAVITY, wrap_angle
+from comanip.spatial import GRAVITY
 from comanip.trajectories import Trajectory
 
 __all__ = ["GraspPD", "PDSettings", "make_fixed", "make_oracle"]
@@ -217,9 +217,11 @@ class GraspPD(MeasurementContract, GraspActivity):
             np.full(N, 1.0 / N) if settings.load_weights is None else settings.load_weights
         )
         self._N, self._k = N, k
-        self._p_grasp = np.array([g.position for g in payload.grasps])
-        self._batches = [ChainBatch([robot]) for robot in self.robots]
+        self._p_grasp = np.array([g.position for g in payload.grasps], dtype=float)
+        self._grasp_yaw = np.array([g.yaw for g in payload.grasps], dtype=float)
+        self._fast: tuple[Any, Any] | None = None  # the compiled step's buffers (first use)
         self._last: ControllerDiagnostics | None = None
+        self._last_step: tuple[float, FloatArray, FloatArray, FloatArray] | None = None
         self._init_activity(N)
 
     @property
@@ -239,7 +241,9 @@ class GraspPD(MeasurementContract, GraspActivity):
         self.check_start(measurement)
         self._forget_time()
         self._last = None
+        self._last_step = None
         self._reset_activity()
+        self._fast_state()
 
     def step(self, t: float, measurement: Measurement) -> Command:
         """The PD command at time t (refuses a time step other than the period unless
@@ -252,49 +256,50 @@ class GraspPD(MeasurementContract, GraspActivity):
                 f"{len(m.q)} and {len(m.zeta)}"
             )
         self.time_step(t)
-        st = self.settings
-        g = st.gravity
-        X_o = np.asarray(m.X_o, dtype=float)
+        kernels, p = self._fast_state()
+        fr = p.frames[0]
+        np.concatenate(m.q, out=fr["q"])
+        np.concatenate(m.zeta, out=fr["zeta"])
+        p.f["X_o"][:] = m.X_o
         X_d, V_d, _ = self.trajectory.evaluate(t)
-        _, W = grasp_kinematics_4dof(self._p_grasp, X_o, np.asarray(m.V_o, dtype=float))
-        weight = np.array([0.0, 0.0, st.object_theta[0] * g, 0.0])
-        if self._nominal:
-            f_share = load_share_4dof(W, self._alpha, weight)
-        else:
-            f_share = active_load_share(W, self._alpha, self._active, weight)
-        X_gd = grasp_poses(self.payload, X_d)
-        _, W_d = grasp_kinematics_4dof(self._p_grasp, np.asarray(X_d, float), V_d)
-        V_gd = np.einsum("nji,j->ni", W_d, V_d)
-        taus = []
-        s = np.empty((self._N, self._k))
-        for i, (robot, batch) in enumerate(zip(self.robots, self._batches, strict=True)):
-            q = np.asarray(m.q[i], dtype=float)[None]
-            zeta = np.asarray(m.zeta[i], dtype=float)[None]
-            batch.kinematics(q, zeta)
-            J_i = batch.task_jacobian()[0]
-            p_E = batch.p_W[0, -1]
-            R_E = batch.R_W[0, -1]
-            X_g = np.array([*p_E, np.arctan2(R_E[1, 0], R_E[0, 0])])
-            e_x = X_gd[i] - X_g
-            e_x[3] = float(wrap_angle(e_x[3]))
-            s[i] = V_gd[i] - J_i @ zeta[0]
-            tip = f_share[i] + st.Kp * e_x + st.Kd * s[i]
-            nb = robot.n_bodies
-            G_B = gravity_wrench(st.body_thetas[i], g * batch.R_W[0, :nb, 2, :])
-            F_cut = batch.backward(G_B[None], batch.tip_wrench(tip[None]))
-            tau = batch.actuator_torques(batch.generalized_forces(F_cut))[0]
-            taus.append(tau if self._commanded[i] else np.zeros_like(tau))
-        self._last = ControllerDiagnostics(
-            theta_hat_object=st.object_theta.copy(),
-            theta_hat_bodies=tuple(th.copy() for th in st.body_thetas),
-            V_o_r=np.array(V_d, dtype=float),
-            f_d=f_share,
-            s=s,
-            power_flows=tuple(np.zeros((0, 2)) for _ in self.robots),
-            zeta_r=(),
-            t=float(t),
-        )
-        return Command(tuple(taus))
+        p.f["X_d"][:] = X_d
+        p.f["V_d"][:] = V_d
+        p.i["flags"][kernels.FLAG_NOMINAL] = self._nominal
+        p.i["active"][:] = self._active
+        p.i["commanded"][:] = self._commanded
+        kernels.pd_step(p.layout, p.ib, p.fb, p.frame_buffers[0])
+        tau, ds = fr["tau"], p.i["dof_start"]
+        taus = tuple(tau[ds[i] : ds[i + 1]].copy() for i in range(self._N))
+        f_share, s = fr["f_d"].copy(), fr["s"].copy()
+        # the diagnostics are assembled on demand (diagnostics()), not every step
+        self._last = None
+        self._last_step = (float(t), f_share, s, np.array(V_d, dtype=float))
+        return Command(taus)
+
+    def _fast_state(self) -> tuple[Any, Any]:
+        """The kernels module and the packed buffers (:func:`comanip.control._kernels.pack_pd`),
+        built on first use: importing the kernels imports numba, which a controller built only
+        to be validated need not pay for."""
+        if self._fast is None:
+            from comanip.control import _kernels
+
+            rows = np.zeros(self._N + 1, dtype=np.int64)
+            rows[1:] = np.cumsum([r.n_bodies for r in self.robots])
+            st = self.settings
+            packed = _kernels.pack_pd(
+                self.robots,
+                p_grasp=self._p_grasp,
+                grasp_yaw=self._grasp_yaw,
+                alpha=np.asarray(self._alpha, dtype=float),
+                body_theta=np.concatenate(st.body_thetas),
+                theta_row=rows,
+                weight=float(st.object_theta[0] * st.gravity),
+                Kp=st.Kp,
+                Kd=st.Kd,
+                gravity=st.gravity,
+            )
+            self._fast = (_kernels, packed)
+        return self._fast
 
     def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
         """The last step's quantities: the estimates used for gravity compensation, ``V_o_r`` =
@@ -307,5 +312,18 @@ class GraspPD(MeasurementContract, GraspActivity):
             Before the first step.
         """
         if self._last is None:
-            raise RuntimeError("diagnostics() needs a step first: call step(t, measurement)")
+            if self._last_step is None:
+                raise RuntimeError("diagnostics() needs a step first: call step(t, measurement)")
+            t, f_share, s, V_d = self._last_step
+            st = self.settings
+            self._last = ControllerDiagnostics(
+                theta_hat_object=st.object_theta.copy(),
+                theta_hat_bodies=tuple(th.copy() for th in st.body_thetas),
+                V_o_r=V_d,
+                f_d=f_share,
+                s=s,
+                power_flows=tuple(np.zeros((0, 2)) for _ in self.robots),
+                zeta_r=(),
+                t=t,
+            )
         return self._last

@@ -31,7 +31,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from comanip.control._batch import load_share_4dof
 from comanip.errors import ConfigError
 
 __all__ = ["GraspActivity", "active_internal_part", "active_load_share"]
@@ -64,9 +63,13 @@ def active_load_share(
     -------
     ndarray, shape (N, k)
     """
-    f = np.zeros((W.shape[0], W.shape[1]))
-    if active.any():
-        f[active] = load_share_4dof(W[active], alpha[active], F_o)
+    from comanip.control import _kernels  # numba: imported on use (fast start)
+
+    f = np.zeros((W.shape[0], 4))
+    _kernels.load_share(
+        _lever_arms(W), np.asarray(alpha, dtype=float), np.asarray(active, dtype=np.bool_),
+        np.asarray(F_o, dtype=float), f,
+    )  # fmt: skip
     return f
 
 
@@ -84,13 +87,25 @@ def active_internal_part(W: FloatArray, active: BoolArray, f: FloatArray) -> Flo
     -------
     ndarray, shape (N, k)
     """
-    out = np.zeros_like(f)
-    if active.any():
-        Wa, fa = W[active], f[active]
-        F = np.einsum("nij,nj->i", Wa, fa)
-        eq = np.full(Wa.shape[0], 1.0 / Wa.shape[0])
-        out[active] = fa - load_share_4dof(Wa, eq, F)
+    from comanip.control import _kernels  # numba: imported on use (fast start)
+
+    out = np.zeros((W.shape[0], 4))
+    _kernels.internal_part(
+        _lever_arms(W), np.asarray(active, dtype=np.bool_), np.ascontiguousarray(f, dtype=float),
+        out,
+    )  # fmt: skip
     return out
+
+
+def _lever_arms(W: FloatArray) -> FloatArray:
+    """The lever arms r_i of 4-DoF grasp-map blocks ``W_i = [[I, 0], [(-r_y, r_x, 0), 1]]``
+    (what the kernels take; r_z does not enter the 4-DoF maps)."""
+    if W.ndim != 3 or W.shape[1:] != (4, 4):
+        raise ConfigError(f"W must have shape (N, 4, 4) (4-DoF grasp-map blocks), got {W.shape}")
+    r = np.zeros((W.shape[0], 3))
+    r[:, 0] = W[:, 3, 1]
+    r[:, 1] = -W[:, 3, 0]
+    return r
 
 
 class GraspActivity:

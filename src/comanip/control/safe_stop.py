@@ -26,13 +26,13 @@ limit.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from comanip.control._batch import ChainBatch
 from comanip.errors import ConfigError, DimensionError
-from comanip.rigid_body import N_PARAMETERS, gravity_wrench
+from comanip.rigid_body import N_PARAMETERS
 from comanip.robots.description import MobileManipulator
 from comanip.spatial import GRAVITY
 
@@ -117,29 +117,42 @@ class SafeStop:
         self.gravity = float(gravity)
         self._theta = th
         self._q_arm_hold = q[3:].copy()
-        self._batch = ChainBatch([robot])
         self._nb = robot.n_bodies
+        self._fast: tuple[Any, ...] | None = None  # the kernel's arrays, built on first use
 
     @property
     def q_hold(self) -> FloatArray:
         """The held arm configuration (q_1..n)."""
         return self._q_arm_hold.copy()
 
+    def _run(self, q: ArrayLike, zeta: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """(u, τ) of the stop law at the measured (q, ζ), one kernel call."""
+        if self._fast is None:
+            from comanip.control import _kernels  # numba: imported on use (fast start)
+
+            st = self.settings
+            packed = _kernels.pack_safe_stop(
+                self.robot,
+                body_theta=self._theta,
+                q_hold=self._q_arm_hold,
+                gravity=self.gravity,
+                k_v=st.k_v,
+                k_omega=st.k_omega,
+                Kp=st.Kp,
+                Kd=st.Kd,
+            )
+            self._fast = (_kernels, packed)
+        kernels, p = self._fast
+        fr = p.frames[0]
+        fr["q"][:] = np.asarray(q, dtype=float).reshape(self.robot.nq)
+        fr["zeta"][:] = np.asarray(zeta, dtype=float).reshape(self.robot.n_dof)
+        kernels.safe_stop_command(p.layout, p.ib, p.fb, p.frame_buffers[0])
+        return fr["u"].copy(), fr["tau"].copy()
+
     def generalized_forces(self, q: ArrayLike, zeta: ArrayLike) -> FloatArray:
         """``u = (F_v, M_ω, τ_1..n)`` of the stop law at the measured (q, ζ)."""
-        qq = np.asarray(q, dtype=float)[None]
-        zz = np.asarray(zeta, dtype=float)[None]
-        b = self._batch
-        b.kinematics(qq, zz, positions=False)
-        G_B = gravity_wrench(self._theta, self.gravity * b.R_W[0, : self._nb, 2, :])
-        u = b.generalized_forces(b.backward(G_B[None], np.zeros((1, 6))))[0]
-        st = self.settings
-        u[0] -= st.k_v * zz[0, 0]
-        u[1] -= st.k_omega * zz[0, 1]
-        u[2:] += st.Kp * (self._q_arm_hold - qq[0, 3:]) - st.Kd * zz[0, 2:]
-        return np.asarray(u)
+        return self._run(q, zeta)[0]
 
     def command(self, q: ArrayLike, zeta: ArrayLike) -> FloatArray:
         """Actuator torques ``(τ_R, τ_L, τ_1..n)`` at the measured (q, ζ)."""
-        u = self.generalized_forces(q, zeta)
-        return np.asarray(self._batch.actuator_torques(u[None])[0])
+        return self._run(q, zeta)[1]

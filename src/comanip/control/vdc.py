@@ -38,45 +38,41 @@ step 4 adds position feedback on robot i's own grasp to its ``V_g_r`` (and its d
 robot not commanded (after a release) gets zero torques in step 5 and no adaptation in step 6.
 Everything else, and every step while all grasps are active, is unchanged.
 
-Implementation: the step is the batched form of :func:`comanip.control.recursion.vdc_recursion`
-(robots with the same number of joints stacked, every body's regressor in one product, one
-projected step for all estimates; :mod:`comanip.control._batch`), tested to give the same
-torques as that pure function from the step's own ζ_r, dζ_r, θ̂ and tip loads. The virtual power
-flows are computed on demand by :meth:`_VDCBase.diagnostics`.
+Implementation: the whole step (1-6, every robot, the reconfiguration branches) is one compiled
+kernel call, :func:`comanip.control._kernels.vdc_step`, over flat arrays built on the first
+reset or step; the readable functions (:func:`comanip.control.recursion.vdc_recursion`,
+:mod:`comanip.payload`, :func:`comanip.adaptation.projected_step`) are the oracles it is tested
+against (tests/test_control_kernels.py). The virtual power flows are computed on demand by
+:meth:`_VDCBase.diagnostics` with the readable functions.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from comanip.adaptation import ParameterBounds, projected_step
-from comanip.control._batch import (
-    ChainBatch,
-    grasp_kinematics_4dof,
-    load_share_4dof,
-    regressor_batch,
-)
+from comanip.adaptation import ParameterBounds
 from comanip.control.base import BodyEstimate, ControllerDiagnostics, MeasurementContract
-from comanip.control.reconfig import GraspActivity, active_internal_part, active_load_share
+from comanip.control.reconfig import GraspActivity
 from comanip.control.recursion import (
     backward_recursion,
     body_gravity,
     cut_power_flows,
     generalized_forces,
-    object_required_velocity,
     tip_wrench,
 )
 from comanip.errors import ConfigError, DimensionError, SingularityError
-from comanip.payload import Payload, internal_part
+from comanip.payload import Payload
 from comanip.rigid_body import regressor
 from comanip.robots.description import MobileManipulator
 from comanip.robots.kinematics import chain_motion
 from comanip.signals import Command, Measurement
-from comanip.spatial import GRAVITY, wrap_angle
+from comanip.spatial import GRAVITY
 from comanip.trajectories import Trajectory
 
 __all__ = ["PaperVDC", "VDCSettings", "ZhuSettings", "ZhuVDC"]
@@ -280,77 +276,64 @@ class ZhuSettings:
         object.__setattr__(self, "gravity", float(self.gravity))
 
 
-class _Group:
-    """Robots with the same number of joints, stacked: their indices, their ChainBatch, the
-    rows of their bodies in the flat estimate block; slices instead of index arrays where the
-    members are consecutive (the usual case), because slicing is several times cheaper."""
+class _Frame:
+    """One control step's record: named views into one of the two packed frame buffers (the
+    packed measurement and everything the kernel writes) and what :meth:`_VDCBase.diagnostics`
+    needs (computed lazily). Two frames alternate, so that a step that fails (a
+    SingularityError) leaves the last good step's record intact, and the previous step's ζ is at
+    hand for the diagnostics."""
 
-    def __init__(
-        self,
-        idx: NDArray[np.intp],
-        batch: ChainBatch,
-        rows: NDArray[np.intp],
-        damp: FloatArray | None,
-    ) -> None:
-        self.idx, self.batch, self.rows, self.damp = idx, batch, rows, damp
-        self.G, self.nb = rows.shape
-        consecutive = bool(np.all(np.diff(idx) == 1))
-        self.sel: slice | NDArray[np.intp] = (
-            slice(int(idx[0]), int(idx[-1]) + 1) if consecutive else idx
+    def __init__(self, buffer: NDArray[Any], views: dict[str, Any], n_robots: int) -> None:
+        self.buffer = buffer
+        self.v = views
+        self.has_f_meas = False
+        self.active = np.ones(n_robots, dtype=bool)
+        self.t = 0.0
+        self.prev_zeta: FloatArray | None = None  # flat ζ of the step before, h s earlier
+        self.h = 0.0
+        self.nominal = True
+        self.diagnostics: ControllerDiagnostics | None = None
+        self.diagnostics_have_flows = False
+
+
+class _Fast:
+    """The compiled step's packed buffers (:func:`comanip.control._kernels.pack_vdc`), built on
+    the first reset or step: importing the kernels imports numba, which a controller built only
+    to be validated must not pay for."""
+
+    def __init__(self, ctrl: _VDCBase) -> None:
+        from comanip.control import _kernels
+
+        self.kernels: ModuleType = _kernels
+        self.packed = _kernels.pack_vdc(
+            ctrl.robots,
+            p_grasp=ctrl._p_grasp,
+            grasp_yaw=ctrl._grasp_yaw,
+            alpha=ctrl._alpha,
+            theta_row=np.array(ctrl._offsets, dtype=np.int64),
+            lam=ctrl.lam,
+            gravity=ctrl.gravity,
+            max_condition=ctrl.max_condition,
+            period=ctrl._period,
+            adapt=ctrl.adapt,
+            gamma=ctrl._Gamma,
+            K_diag=ctrl._K_diag,
+            damping=(None if ctrl._joint_damping is None else np.concatenate(ctrl._joint_damping)),
+            f_int=ctrl.f_int,
+            internal_gain=ctrl._internal_force_gain,
+            rho=ctrl._rho,
+            lower=ctrl._bounds.lower,
+            upper=ctrl._bounds.upper,
         )
-        flat = rows.ravel()
-        contiguous = bool(np.all(np.diff(flat) == 1))
-        self.rows_sel: slice | NDArray[np.intp] = (
-            slice(int(flat[0]), int(flat[-1]) + 1) if contiguous else flat
+        p = self.packed
+        self.frames = tuple(
+            _Frame(buf, views, ctrl._N)
+            for buf, views in zip(p.frame_buffers, p.frames, strict=True)
         )
-
-    def put(self, buffer: FloatArray, value: FloatArray) -> None:
-        """Write (G, nb, w) per-body values into the flat (B, w) buffer."""
-        buffer[self.rows_sel] = value.reshape(self.G * self.nb, -1)
-
-    def take(self, flat: FloatArray) -> FloatArray:
-        """The (G, nb, w) rows of a flat (B, w) array."""
-        return flat[self.rows_sel].reshape(self.G, self.nb, -1)
-
-
-@dataclass
-class _GroupStep:
-    """Arrays of one group of robots at one step (rows follow ``idx``)."""
-
-    idx: NDArray[np.intp]
-    q: FloatArray
-    zeta: FloatArray
-    zeta_r: FloatArray
-    dzeta_r: FloatArray
-    J_i: FloatArray
-    tip: FloatArray
-    F_cut: FloatArray
-    u: FloatArray
-
-
-@dataclass
-class _StepRecord:
-    """What one step leaves behind for :meth:`_VDCBase.diagnostics` (computed lazily)."""
-
-    t: float
-    theta_hat: FloatArray  # (B, 13), the estimates used for the command
-    V_o_r: FloatArray
-    f_d: FloatArray
-    s: FloatArray
-    object_side_error: FloatArray  # (N, k): W_i^T (V_o_r - V_o)
-    groups: tuple[_GroupStep, ...]
-    dzeta_estimate: tuple[FloatArray, ...] | None
-    grasp_wrenches: FloatArray | None
-    grasp_active: NDArray[np.bool_] | None = None  # None: every grasp active
-    diagnostics: ControllerDiagnostics | None = field(default=None)
-    diagnostics_have_flows: bool = False
-
-    def robot(self, i: int) -> tuple[_GroupStep, int]:
-        for grp in self.groups:
-            hit = np.flatnonzero(grp.idx == i)
-            if hit.size:
-                return grp, int(hit[0])
-        raise IndexError(i)
+        self.current = 0  # index of the frame of the last good step
+        self.q_start = p.i["q_start"].copy()
+        self.dof_start = p.i["dof_start"].copy()
+        self.body_start = p.i["body_start"].copy()
 
 
 class _VDCBase(MeasurementContract, GraspActivity):
@@ -498,32 +481,17 @@ class _VDCBase(MeasurementContract, GraspActivity):
                     )
         self._joint_damping = joint_damping
 
-        # Robots with the same number of joints are stacked into one ChainBatch.
-        by_n: dict[int, list[int]] = {}
-        for i, robot in enumerate(self.robots):
-            by_n.setdefault(robot.n_joints, []).append(i)
-        self._groups: list[_Group] = []
-        for members in by_n.values():
-            idx = np.array(members, dtype=np.intp)
-            batch = ChainBatch([self.robots[i] for i in members])
-            rows = np.array([np.arange(offsets[i], offsets[i + 1]) for i in members], dtype=np.intp)
-            damp = None if joint_damping is None else np.array([joint_damping[i] for i in members])
-            self._groups.append(_Group(idx, batch, rows, damp))
         self._p_grasp = np.array([g.position for g in payload.grasps])
         self._grasp_yaw = np.array([g.yaw for g in payload.grasps])
-        self._buffers = {
-            name: np.zeros((B, width))
-            for name, width in (("dV", 6), ("Vr", 6), ("V", 6), ("w", 3), ("g", 3))
-        }
 
         self._theta_hat = self._theta0.copy()
         # (θ̂ used, Yᵀ(V_r − V)) of the last step, to redo its update over the actual interval
         # when adapt_time_step is on.
         self._pending_update: tuple[FloatArray, FloatArray] | None = None
-        self._last: _StepRecord | None = None
-        self._prev_zeta: tuple[FloatArray, ...] | None = None
+        self._last: _Frame | None = None
         self._prev_t: float | None = None
         self._frozen_rows = np.zeros(B, dtype=bool)
+        self._fast: _Fast | None = None  # the compiled step's arrays (first reset or step)
         self._init_activity(N)
 
     def _activity_changed(self) -> None:
@@ -573,6 +541,11 @@ class _VDCBase(MeasurementContract, GraspActivity):
                 f"{np.shape(m.V_o)}"
             )
 
+    def _fast_state(self) -> _Fast:
+        if self._fast is None:
+            self._fast = _Fast(self)
+        return self._fast
+
     def reset(self, measurement: Measurement) -> None:
         """Back to θ̂(0), every grasp active and every robot commanded; forget the previous
         step. Checks the measurement's shapes and that the start fits the grasp geometry
@@ -593,243 +566,89 @@ class _VDCBase(MeasurementContract, GraspActivity):
         self._theta_hat = self._theta0.copy()
         self._f_internal = np.zeros_like(self._f_internal)
         self._last = None
-        self._prev_zeta = None
         self._prev_t = None
+        self._fast_state()
 
     def step(self, t: float, measurement: Measurement) -> Command:
-        """Torques for time t (module docstring, steps 1-6).
+        """Torques for time t (module docstring, steps 1-6), one compiled kernel call
+        (:func:`comanip.control._kernels.vdc_step`).
 
         Raises
         ------
         ConfigError
             If t is not one period after the previous step and ``adapt_time_step`` is False.
+        SingularityError
+            If the task Jacobian of a commanded robot is ill-conditioned.
         """
         m = measurement
         self._check_measurement(m)
         dt = self.time_step(t)
+        fast = self._fast_state()
+        K = fast.kernels
         if self._pending_update is not None and dt != self._period:
             # The last update assumed one period; redo it over the interval that passed.
             theta_prev, s_prev = self._pending_update
-            self._theta_hat = projected_step(
-                theta_prev.ravel(), s_prev.ravel(), self._rho, self._bounds, dt
-            ).reshape(theta_prev.shape)
-        N, k, grav = self._N, self._k, self.gravity
-        X_o = np.asarray(m.X_o, dtype=float)
-        V_o = np.asarray(m.V_o, dtype=float)
+            pf = fast.packed.f
+            K.projected_step(
+                theta_prev.reshape(-1),
+                s_prev.reshape(-1),
+                pf["rho"],
+                pf["lower"],
+                pf["upper"],
+                float(dt),
+                self._theta_hat.reshape(-1),
+            )
+        p = fast.packed
+        prev = fast.frames[fast.current]
+        frame = fast.frames[1 - fast.current]
+        fv, f, ints = frame.v, p.f, p.i
+        np.concatenate(m.q, out=fv["q"])
+        np.concatenate(m.zeta, out=fv["zeta"])
+        f["X_o"][:] = m.X_o
+        f["V_o"][:] = m.V_o
         X_d, V_d, A_d = self.trajectory.evaluate(t)
-
-        # 1. required object motion (eq. 9) and 2. the object as a 6-D body in O
-        V_o_r, dV_o_r = object_required_velocity(X_d, V_d, A_d, X_o, V_o, self.lam)
-        c, s_ = np.cos(X_o[3]), np.sin(X_o[3])
-        Rt2 = np.array([[c, s_], [-s_, c]])  # R_WO^T restricted to the plane (R is rot_z)
-        v_r_O = np.array([*(Rt2 @ V_o_r[:2]), V_o_r[2]])
-        a_r_O = np.array([*(Rt2 @ dV_o_r[:2]), dV_o_r[2]])
-        bd = V_o[3]  # ω_O = (0, 0, β̇): ω × x = β̇ (-x_y, x_x, 0)
-        buf = self._buffers
-        dV_all, Vr_all, V_all, w_all, g_all = buf["dV"], buf["Vr"], buf["V"], buf["w"], buf["g"]
-        dV_all[0, :3] = a_r_O - bd * np.array([-v_r_O[1], v_r_O[0], 0.0])
-        dV_all[0, 3:] = (0.0, 0.0, dV_o_r[3])
-        Vr_all[0, :3] = v_r_O
-        Vr_all[0, 3:] = (0.0, 0.0, V_o_r[3])
-        V_all[0, :2] = Rt2 @ V_o[:2]
-        V_all[0, 2:] = (V_o[2], 0.0, 0.0, bd)
-        w_all[0] = (0.0, 0.0, bd)
-        g_all[0] = (0.0, 0.0, grav)
-
-        # 4. grasps: W_i^T V_o_r, its derivative, and the object-side velocity error
-        r, W = grasp_kinematics_4dof(self._p_grasp, X_o, V_o)
-        V_g_r = np.einsum("nji,j->ni", W, V_o_r)
-        dV_g_r = np.einsum("nji,j->ni", W, dV_o_r)
-        # (d/dt W_i^T) V_o_r = ω_r × (ω × r_i) = -β̇_r β̇ (r_x, r_y, 0) (payload.grasp_velocity_drift)
-        dV_g_r[:, :2] -= (V_o_r[3] * bd) * r[:, :2]
-        object_side_error = np.einsum("nji,j->ni", W, V_o_r - V_o)
-
-        s = np.empty((N, k))
-        staged = []
+        f["X_d"][:] = X_d
+        f["V_d"][:] = V_d
+        f["A_d"][:] = A_d
+        frame.has_f_meas = m.grasp_wrenches is not None
+        if frame.has_f_meas:
+            fv["f_meas"][:] = m.grasp_wrenches
         nominal = self._nominal
-        for grp in self._groups:
-            batch, sel = grp.batch, grp.sel
-            q_g = np.array([m.q[i] for i in grp.idx], dtype=float)
-            z_g = np.array([m.zeta[i] for i in grp.idx], dtype=float)
-            # Robots driven alongside with an open grasp need their grasp pose (feedback below).
-            free = None if nominal else ~self._active[grp.idx] & self._commanded[grp.idx]
-            has_free = free is not None and bool(free.any())
-            batch.kinematics(q_g, z_g, positions=has_free)
-            J_i = batch.task_jacobian()
-            Jinv = self._invert(J_i, t, None if nominal else self._commanded[grp.idx])
-            if has_free:
-                assert free is not None
-                self._grasp_feedback(batch, J_i, z_g, free, grp.idx, X_o, V_o, r, W, V_g_r, dV_g_r)
-            s[sel] = V_g_r[sel] - np.einsum("gij,gj->gi", J_i, z_g)
-            zeta_r = np.einsum("gij,gj->gi", Jinv, V_g_r[sel])
-            V_r = np.einsum("gkij,gj->gki", batch.J, zeta_r)
-            D = batch.drift(V_r)
-            dzeta_r = np.einsum("gij,gj->gi", Jinv, dV_g_r[sel] - batch.task_drift(V_r, D))
-            dV_r = np.einsum("gkij,gj->gki", batch.J, dzeta_r) + D
-            nb = grp.nb
-            grp.put(dV_all, dV_r[:, :nb])
-            grp.put(Vr_all, V_r[:, :nb])
-            grp.put(V_all, batch.V[:, :nb])
-            grp.put(w_all, batch.V[:, :nb, 3:])
-            grp.put(g_all, grav * batch.R_W[:, :nb, 2, :])
-            staged.append((grp, q_g, z_g, zeta_r, dzeta_r, J_i))
-
-        Y = regressor_batch(dV_all, Vr_all, w_all, g_all)  # (B, 6, 13): object and every body
-        theta_used = self._theta_hat
-        e_all = Vr_all - V_all
-        F_star = np.einsum("bij,bj->bi", Y, theta_used)
-        if self._K_diag is not None:
-            F_star += self._K_diag * e_all
-
-        # 2-3. object wrench world-aligned (roll/pitch rows dropped) and f_d = W⁺ F_o_r + f_int
-        F_O = F_star[0]
-        F_o_r = np.empty(4)
-        F_o_r[:2] = Rt2.T @ F_O[:2]
-        F_o_r[2] = F_O[2]
-        F_o_r[3] = F_O[5]
-        if nominal:
-            f_d = load_share_4dof(W, self._alpha, F_o_r)
-        else:  # W⁺ over the active grasps only, f_d,i = 0 for the others (reconfig module)
-            f_d = active_load_share(W, self._alpha, self._active, F_o_r)
-        if self.f_int is not None:
-            if nominal:
-                f_d += internal_part(self.payload, X_o, self.f_int.ravel()).reshape(N, k)
-            else:
-                f_d += active_internal_part(W, self._active, self.f_int)
-
-        # Optional internal-wrench feedback on measured grasp wrenches (VDCSettings): the
-        # correction stays in the active grasps' internal subspace, so F_o is untouched.
-        tip_load = f_d
-        if self._internal_force_gain > 0.0 and m.grasp_wrenches is not None:
-            active = np.ones(N, dtype=bool) if nominal else self._active
-            f_meas = np.asarray(m.grasp_wrenches, dtype=float)
-            c = self._f_internal + self._internal_force_gain * (f_d - f_meas)
-            self._f_internal = active_internal_part(W, active, c)
-            tip_load = f_d + self._f_internal
-
-        # 5. backward recursion from the tip loads
-        taus: list[FloatArray] = [np.empty(0)] * N
-        groups = []
-        for grp, q_g, z_g, zeta_r, dzeta_r, J_i in staged:
-            batch, sel = grp.batch, grp.sel
-            tip = tip_load[sel]
-            if self._Gamma is not None:
-                tip = tip + self._Gamma[sel] * s[sel]
-            F_cut = batch.backward(grp.take(F_star), batch.tip_wrench(tip))
-            u = batch.generalized_forces(F_cut)
-            if grp.damp is not None:
-                u += grp.damp * (zeta_r - z_g)
-            tau = batch.actuator_torques(u)
-            if not nominal:  # a robot not commanded (released: its safe stop owns it) gets 0
-                tau[~self._commanded[grp.idx]] = 0.0
-            for j, i in enumerate(grp.idx.tolist()):
-                taus[i] = tau[j]
-            groups.append(_GroupStep(grp.idx, q_g, z_g, zeta_r, dzeta_r, J_i, tip, F_cut, u))
-
-        # 6. adaptation after the command: θ̂_{k+1} from θ̂_k (the command used θ̂_k)
-        if self.adapt:
-            s_theta = np.einsum("bij,bi->bj", Y, e_all)
-            if not nominal:
-                # Assignment, not a product: a robot not commanded may carry NaN (its Jacobian
-                # is not checked), and its data do not describe the law that moved it.
-                s_theta[self._frozen_rows] = 0.0
-            self._theta_hat = projected_step(
-                theta_used.ravel(), s_theta.ravel(), self._rho, self._bounds, self._period
-            ).reshape(theta_used.shape)
-            if self.adapt_time_step:
-                self._pending_update = (theta_used.copy(), s_theta.copy())
-
-        zetas = tuple(np.array(z, dtype=float) for z in m.zeta)
-        dzeta_est = None
-        if self._prev_zeta is not None and self._prev_t is not None and t > self._prev_t:
-            h = t - self._prev_t
-            dzeta_est = tuple((z - zp) / h for z, zp in zip(zetas, self._prev_zeta, strict=True))
-        self._prev_zeta = zetas
-        self._prev_t = float(t)
-        wrenches = None if m.grasp_wrenches is None else np.array(m.grasp_wrenches, dtype=float)
-        self._last = _StepRecord(
-            t=float(t),
-            theta_hat=theta_used,
-            V_o_r=V_o_r,
-            f_d=f_d,
-            s=s,
-            object_side_error=object_side_error,
-            groups=tuple(groups),
-            dzeta_estimate=dzeta_est,
-            grasp_wrenches=wrenches,
-            grasp_active=None if nominal else self._active.copy(),
-        )
-        return Command(tuple(taus))
-
-    def _grasp_feedback(
-        self,
-        batch: ChainBatch,
-        J_i: FloatArray,
-        z_g: FloatArray,
-        free: NDArray[np.bool_],
-        idx: NDArray[np.intp],
-        X_o: FloatArray,
-        V_o: FloatArray,
-        r: FloatArray,
-        W: FloatArray,
-        V_g_r: FloatArray,
-        dV_g_r: FloatArray,
-    ) -> None:
-        """Position feedback on the own grasp of the robots of a group driven with an open grasp
-        (``free`` rows): ``V_g_r += λ (X_g,target - X_g)`` and its derivative
-        ``dV_g_r += λ (W_iᵀ V_o - J_i ζ_i)``, written into V_g_r and dV_g_r in place.
-
-        ``X_g,target`` is the object's grasp point at the MEASURED object pose (where the grip
-        must be to attach), ``X_g`` the grasp frame's position and yaw (the yaw of the
-        z-rotation closest to R_WE, as the plant measures it; no jump when the arm passes the
-        vertical).
-        """
-        rows = np.flatnonzero(free)
-        ids = idx[rows]
-        R_E = batch.R_W[rows, -1]
-        yaw = np.arctan2(R_E[:, 1, 0] - R_E[:, 0, 1], R_E[:, 0, 0] + R_E[:, 1, 1])
-        e = np.empty((rows.size, 4))
-        e[:, :3] = X_o[:3] + r[ids] - batch.p_W[rows, -1]
-        e[:, 3] = wrap_angle(X_o[3] + self._grasp_yaw[ids] - yaw)
-        v_target = np.einsum("nji,j->ni", W[ids], V_o)  # the object's grasp point moves so
-        v_grasp = np.einsum("nij,nj->ni", J_i[rows], z_g[rows])
-        V_g_r[ids] += self.lam * e
-        dV_g_r[ids] += self.lam * (v_target - v_grasp)
-
-    def _invert(
-        self, J_i: FloatArray, t: float, check: NDArray[np.bool_] | None = None
-    ) -> FloatArray:
-        """J_i⁻¹ (J_i⁺ for a redundant robot) of a stack, with the conditioning check of
-        :func:`comanip.control.recursion.required_reduced_motion` on the rows of ``check``
-        (default all; a robot the controller does not command is not checked)."""
-        _, k, nd = J_i.shape
-        if nd == k:
-            try:
-                Jinv = np.linalg.inv(J_i)
-            except np.linalg.LinAlgError:
-                # An exactly singular member: the pseudo-inverse keeps the others usable, and
-                # the check below refuses the singular one unless it is not commanded.
-                Jinv = np.linalg.pinv(J_i)
-                cond = np.linalg.cond(J_i)
-            else:
-                cond = np.abs(J_i).sum(axis=1).max(axis=1) * np.abs(Jinv).sum(axis=1).max(axis=1)
-        else:
-            U, sv, Vt = np.linalg.svd(J_i, full_matrices=False)
-            with np.errstate(divide="ignore"):
-                cond = sv[:, 0] / sv[:, -1]
-                Jinv = np.einsum("gji,gj,gkj->gik", Vt, 1.0 / sv, U)
-        bad = ~(cond <= self.max_condition)  # NaN (a failed inverse) fails too
-        if check is not None:
-            bad &= check
-        if bad.any():
-            worst = int(np.argmax(np.where(bad, np.where(np.isnan(cond), np.inf, cond), -1.0)))
+        flags = ints["flags"]
+        flags[K.FLAG_NOMINAL] = nominal
+        flags[K.FLAG_F_MEAS] = frame.has_f_meas
+        if not nominal:
+            ints["active"][:] = self._active
+            ints["commanded"][:] = self._commanded
+            ints["frozen"][:] = self._frozen_rows
+        frame.active[:] = self._active
+        status = K.vdc_step(p.layout, p.ib, p.fb, frame.buffer, self._theta_hat, self._f_internal)
+        if status == K.SINGULAR:
+            cond = float(fv["cond"][int(ints["info"][0])])
             raise SingularityError(
-                f"task Jacobian is ill-conditioned: condition number {cond[worst]:.3g} > "
+                f"task Jacobian is ill-conditioned: condition number {cond:.3g} > "
                 f"max_condition {self.max_condition:.3g} at t = {t:.6g} (for the reference "
                 "robot: cos q2 near 0)",
                 time=t,
             )
-        return np.asarray(Jinv)
+        if status == K.NOT_FINITE:
+            bad = int(ints["info"][0])
+            raise ConfigError(f"s must be finite, got s[{bad}] = {fv['s_theta'].ravel()[bad]}")
+        if self.adapt and self.adapt_time_step:
+            self._pending_update = (fv["theta_used"].copy(), fv["s_theta"].copy())
+        frame.t = float(t)
+        frame.nominal = nominal
+        have_prev = self._last is not None and self._prev_t is not None and t > self._prev_t
+        frame.prev_zeta = prev.v["zeta"] if have_prev else None
+        frame.h = float(t - self._prev_t) if have_prev and self._prev_t is not None else 0.0
+        frame.diagnostics = None
+        frame.diagnostics_have_flows = False
+        self._prev_t = float(t)
+        self._last = frame
+        fast.current = 1 - fast.current
+        ds = fast.dof_start
+        tau = fv["tau"]
+        return Command(tuple(tau[ds[i] : ds[i + 1]].copy() for i in range(self._N)))
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
@@ -865,20 +684,18 @@ class _VDCBase(MeasurementContract, GraspActivity):
         else:
             flows = tuple(np.zeros(0) for _ in range(self._N))
         bodies = tuple(
-            rec.theta_hat[self._offsets[i] : self._offsets[i + 1]].copy() for i in range(self._N)
+            rec.v["theta_used"][self._offsets[i] : self._offsets[i + 1]].copy()
+            for i in range(self._N)
         )
-        zeta_r = []
-        for i in range(self._N):
-            grp, j = rec.robot(i)
-            zeta_r.append(grp.zeta_r[j].copy())
+        rv = rec.v
         rec.diagnostics = ControllerDiagnostics(
-            theta_hat_object=rec.theta_hat[0].copy(),
+            theta_hat_object=rv["theta_used"][0].copy(),
             theta_hat_bodies=bodies,
-            V_o_r=rec.V_o_r.copy(),
-            f_d=rec.f_d.copy(),
-            s=rec.s.copy(),
+            V_o_r=rv["V_o_r"].copy(),
+            f_d=rv["f_d"].copy(),
+            s=rv["s"].copy(),
             power_flows=flows,
-            zeta_r=tuple(zeta_r),
+            zeta_r=tuple(self._robot_arrays(rec, i)["zeta_r"] for i in range(self._N)),
             t=rec.t,
         )
         rec.diagnostics_have_flows = power_flows
@@ -890,49 +707,62 @@ class _VDCBase(MeasurementContract, GraspActivity):
         rec = self._last
         if rec is None:
             raise RuntimeError("step_details() needs a step first: call step(t, measurement)")
-        grp, j = rec.robot(i)
+        return self._robot_arrays(rec, i)
+
+    def _robot_arrays(self, rec: _Frame, i: int) -> dict[str, FloatArray]:
+        """Copies of robot i's slices of a step's frame (step_details)."""
+        if not 0 <= i < self._N:
+            raise IndexError(i)
+        fast = self._fast_state()
+        qs, ds, bs = fast.q_start, fast.dof_start, fast.body_start
+        nd = int(ds[i + 1] - ds[i])
+        v = rec.v
         return {
-            "q": grp.q[j].copy(),
-            "zeta": grp.zeta[j].copy(),
-            "zeta_r": grp.zeta_r[j].copy(),
-            "dzeta_r": grp.dzeta_r[j].copy(),
-            "J_i": grp.J_i[j].copy(),
-            "tip": np.array(grp.tip[j], dtype=float),
-            "F_cut": grp.F_cut[j].copy(),
-            "u": grp.u[j].copy(),
-            "theta_hat": rec.theta_hat[self._offsets[i] : self._offsets[i + 1]].copy(),
+            "q": v["q"][qs[i] : qs[i + 1]].copy(),
+            "zeta": v["zeta"][ds[i] : ds[i + 1]].copy(),
+            "zeta_r": v["zeta_r"][ds[i] : ds[i + 1]].copy(),
+            "dzeta_r": v["dzeta_r"][ds[i] : ds[i + 1]].copy(),
+            "J_i": v["J_i"][i, :, :nd].copy(),
+            "tip": v["tip"][i].copy(),
+            "F_cut": v["F_cut"][bs[i] : bs[i + 1]].copy(),
+            "u": v["u"][ds[i] : ds[i + 1]].copy(),
+            "theta_hat": v["theta_used"][self._offsets[i] : self._offsets[i + 1]].copy(),
         }
 
-    def _power_flows(self, rec: _StepRecord, i: int) -> FloatArray:
+    def _power_flows(self, rec: _Frame, i: int) -> FloatArray:
         robot = self.robots[i]
-        grp, j = rec.robot(i)
-        zeta, zeta_r = grp.zeta[j], grp.zeta_r[j]
-        motion = chain_motion(robot, grp.q[j], zeta, zeta_r, grp.dzeta_r[j])
+        d = self._robot_arrays(rec, i)
+        zeta, zeta_r = d["zeta"], d["zeta_r"]
+        motion = chain_motion(robot, d["q"], zeta, zeta_r, d["dzeta_r"])
         nb = robot.n_bodies
-        dzeta = grp.dzeta_r[j] if rec.dzeta_estimate is None else rec.dzeta_estimate[i]
+        if rec.prev_zeta is None:
+            dzeta = d["dzeta_r"]
+        else:
+            ds = self._fast_state().dof_start
+            dzeta = (zeta - rec.prev_zeta[ds[i] : ds[i + 1]]) / rec.h
         dV = motion.J @ dzeta + motion.dJ @ zeta
         g_b = body_gravity(motion.poses.R_W[:nb], self.gravity)
         Y_act = regressor(dV[:nb], motion.V[:nb], motion.V[:nb, 3:], g_b)
-        theta = rec.theta_hat[self._offsets[i] : self._offsets[i + 1]]
+        theta = d["theta_hat"]
         F_star = np.einsum("kij,kj->ki", Y_act, theta)
         R_WE = motion.poses.R_W[-1]
-        if rec.grasp_wrenches is not None:
-            f_act = rec.grasp_wrenches[i]
+        if rec.has_f_meas:
+            f_act = rec.v["f_meas"][i].copy()
         else:
             F0 = backward_recursion(robot, motion.poses, F_star, np.zeros(6))
             u0 = generalized_forces(robot, F0)
-            f_act = np.linalg.lstsq(grp.J_i[j].T, grp.u[j] - u0, rcond=None)[0]
+            f_act = np.linalg.lstsq(d["J_i"].T, d["u"] - u0, rcond=None)[0]
         F_cut = backward_recursion(robot, motion.poses, F_star, tip_wrench(R_WE, f_act))
         flows = cut_power_flows(
             robot,
             motion,
             zeta,
             zeta_r,
-            grp.F_cut[j] - F_cut,
-            rec.object_side_error[i],
-            grp.tip[j] - f_act,
+            d["F_cut"] - F_cut,
+            rec.v["object_side_error"][i],
+            d["tip"] - f_act,
         )
-        if rec.grasp_active is not None and not rec.grasp_active[i]:
+        if not rec.nominal and not rec.active[i]:
             flows[-1] = 0.0  # an open grasp is no cut: nothing flows through it
         return flows
 

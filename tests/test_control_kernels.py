@@ -1,0 +1,547 @@
+"""The compiled controller step (comanip.control._kernels) against the readable oracles.
+
+Every controller's step (``paper``, ``zhu``, ``fixed``, ``oracle``, ``pd``) and the safe stop run
+in one compiled kernel. Here each is recomputed from the readable functions it replaces --
+``object_required_velocity``, ``object_body_motion``, ``regressor`` and ``object_task_wrench``
+for the object, the payload's grasp maps, load distribution and internal part,
+``chain_motion``/``task_jacobian``/``task_jacobian_rate``/``required_reduced_motion``/
+``vdc_recursion`` per robot, ``adaptation.projected_step`` -- at random states (random q, ζ,
+object state, estimates drawn inside their bounds), for the reference robot and arms with 1, 2,
+3 and 6 joints mixing revolute and prismatic joints about oblique axes, N = 1, 2, 3, 5, with
+grasps released and left open. The torques, required velocities, the estimates after the step
+and the diagnostics must agree to 1e-10 (relative for large values).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from comanip.adaptation import projected_step
+from comanip.control import GraspPD, PaperVDC, SafeStop, ZhuVDC, make_controller
+from comanip.control.recursion import actuator_torques as oracle_torques
+from comanip.control.recursion import (
+    backward_recursion,
+    body_gravity,
+    generalized_forces,
+    object_body_motion,
+    object_required_velocity,
+    object_task_wrench,
+    required_reduced_motion,
+    tip_wrench,
+    vdc_recursion,
+)
+from comanip.errors import SingularityError
+from comanip.payload import (
+    Payload,
+    brahmi2013_payload,
+    circular_grasps,
+    grasp_map_blocks,
+    grasp_poses,
+    grasp_velocity_drift,
+)
+from comanip.rigid_body import RigidBodyInertia, gravity_wrench, regressor
+from comanip.robots import (
+    Arm,
+    DifferentialDrivePlatform,
+    Joint,
+    JointType,
+    Link,
+    MobileManipulator,
+    Transform,
+    chain_motion,
+    li_ge_wang_2008,
+    task_jacobian,
+    task_jacobian_rate,
+)
+from comanip.robots.kinematics import chain_poses
+from comanip.signals import Measurement
+from comanip.spatial import rot_x, rot_y, rot_z, wrap_angle, yaw_of
+from comanip.trajectories import brahmi2013_trajectory
+
+RTOL = ATOL = 1e-10
+
+# --------------------------------------------------------------------------------------------
+# robots: the reference one and arms of 1, 2, 3 and 6 joints with oblique axes
+# --------------------------------------------------------------------------------------------
+
+
+def _unit(v: list[float]) -> np.ndarray:
+    a = np.array(v, dtype=float)
+    return a / np.linalg.norm(a)
+
+
+def arm_robot(name: str, kinds: str, seed: int) -> MobileManipulator:
+    """A robot whose arm has one joint per letter of ``kinds`` (R revolute, P prismatic), with
+    oblique axes, tilted fixed transforms, off-axis mass centres and full inertia tensors."""
+    rng = np.random.default_rng(seed)
+    joints, links = [], []
+    for j, kind in enumerate(kinds):
+        axis = _unit([0.0, 0.0, 1.0] if j == 0 else list(rng.normal(size=3)))
+        origin = Transform(
+            rot_x(rng.uniform(-0.4, 0.4)) @ rot_y(rng.uniform(-0.4, 0.4)),
+            np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(0.1, 0.4)]),
+        )
+        jt = JointType.PRISMATIC if kind == "P" else JointType.REVOLUTE
+        joints.append(Joint(f"j{j}", jt, axis, origin))
+        A = rng.normal(scale=0.1, size=(3, 3))
+        inertia = A @ A.T + np.diag(rng.uniform(0.05, 0.2, 3))
+        links.append(
+            Link(
+                f"l{j}",
+                RigidBodyInertia(rng.uniform(0.5, 2.0), rng.normal(scale=0.1, size=3), inertia),
+            )
+        )
+    arm = Arm(tuple(joints), tuple(links), tip=Transform(rot_z(0.3), np.array([0.5, 0.05, 0.1])))
+    platform = DifferentialDrivePlatform(
+        0.25, 0.35, RigidBodyInertia(9.0, np.array([0.2, 0.05, 0.1]), np.diag([3.0, 4.0, 5.0]))
+    )
+    return MobileManipulator(name, platform, arm, Transform(rot_z(0.2), np.array([0.3, 0.1, 0.25])))
+
+
+def robot_of(kind: str, name: str, seed: int) -> MobileManipulator:
+    if kind == "ref":
+        return li_ge_wang_2008(name)
+    return arm_robot(name, kind, seed)
+
+
+def payload_of(n: int) -> Payload:
+    if n == 2:
+        return brahmi2013_payload()
+    return Payload(RigidBodyInertia(1.5, np.zeros(3), np.eye(3)), circular_grasps(n, 0.6, 0.05), 4)
+
+
+# Systems: robot kinds per grasp (R revolute, P prismatic; "ref" the reference robot).
+SYSTEMS = {
+    "ref-2": ("ref", "ref"),
+    "ref-1": ("ref",),
+    "mixed-3": ("ref", "RPR", "RRRPRR"),
+    "oblique-5": ("RR", "PRR", "ref", "RRRPRR", "RPR"),
+}
+
+
+def random_state(
+    robots: tuple[MobileManipulator, ...], rng: np.random.Generator, t: float
+) -> Measurement:
+    q = []
+    for r in robots:
+        qi = rng.uniform(-1.2, 1.2, r.nq)
+        qi[:2] = rng.uniform(-3.0, 3.0, 2)
+        q.append(qi)
+    N = len(robots)
+    return Measurement(
+        t=t,
+        q=tuple(q),
+        zeta=tuple(rng.normal(scale=0.3, size=r.n_dof) for r in robots),
+        X_o=np.array([*rng.uniform(-2.0, 2.0, 3), rng.uniform(-np.pi, np.pi)]),
+        V_o=rng.normal(scale=0.3, size=4),
+        grasp_wrenches=rng.normal(scale=2.0, size=(N, 4)),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# the readable oracle of one VDC step
+# --------------------------------------------------------------------------------------------
+
+
+def active_right_inverse(W: np.ndarray, alpha: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """W⁺ = Λ_a W_a^T (W_a Λ_a W_a^T)^{-1} of the active grasps, zero rows for the others,
+    shape (N, 4, 4): f_i = W⁺_i F (paper eq. 8, docs/reconfiguration.md)."""
+    out = np.zeros((len(W), 4, 4))
+    if not active.any():
+        return out
+    G = sum(alpha[i] * W[i] @ W[i].T for i in np.flatnonzero(active))
+    Ginv = np.linalg.inv(G)
+    for i in np.flatnonzero(active):
+        out[i] = alpha[i] * W[i].T @ Ginv
+    return out
+
+
+def internal(W: np.ndarray, active: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``f - W⁺ W f`` over the active grasps with the Moore-Penrose W⁺ (np.linalg.pinv)."""
+    out = np.zeros_like(f)
+    idx = np.flatnonzero(active)
+    if idx.size == 0:
+        return out
+    Wa = np.hstack([W[i] for i in idx])  # (4, 4 n_a)
+    fa = np.concatenate([f[i] for i in idx])
+    fi = fa - np.linalg.pinv(Wa) @ (Wa @ fa)
+    out[idx] = fi.reshape(-1, 4)
+    return out
+
+
+@dataclass
+class OracleStep:
+    tau: list[np.ndarray]
+    zeta_r: list[np.ndarray]
+    dzeta_r: list[np.ndarray]
+    F_cut: list[np.ndarray]
+    f_d: np.ndarray
+    s: np.ndarray
+    V_o_r: np.ndarray
+    theta_next: np.ndarray
+    f_internal: np.ndarray
+
+
+def oracle_vdc_step(
+    c: PaperVDC | ZhuVDC,
+    m: Measurement,
+    theta: np.ndarray,
+    active: np.ndarray,
+    commanded: np.ndarray,
+    f_internal: np.ndarray,
+) -> OracleStep:
+    """One step of the VDC (vdc module docstring, steps 1-6) from the readable functions."""
+    robots, payload = c.robots, c.payload
+    N = len(robots)
+    nominal = bool(active.all() and commanded.all())
+    zhu = isinstance(c, ZhuVDC)
+    offsets = np.cumsum([1] + [r.n_bodies for r in robots])
+    X_d, V_d, A_d = c.trajectory.evaluate(m.t)
+    V_o_r, dV_o_r = object_required_velocity(X_d, V_d, A_d, m.X_o, m.V_o, c.lam)
+    obj = object_body_motion(m.X_o, m.V_o, V_o_r, dV_o_r, c.gravity)
+    Y_o = regressor(obj.dV_O_r, obj.V_O_r, obj.omega, obj.g_O)
+    F_O = Y_o @ theta[0]
+    if zhu:
+        F_O = F_O + c.settings.K_object * (obj.V_O_r - obj.V_O)
+    F_o_r = object_task_wrench(obj.R_WO, F_O)
+    W = grasp_map_blocks(payload, m.X_o)
+    act = np.ones(N, bool) if nominal else active
+    alpha = c._alpha
+    f_d = np.einsum("nij,j->ni", active_right_inverse(W, alpha, act), F_o_r)
+    if c.f_int is not None:
+        f_d = f_d + internal(W, act, c.f_int)
+    tip_load = f_d.copy()
+    f_int_next = f_internal.copy()
+    gain = getattr(c.settings, "internal_force_gain", 0.0)
+    if gain > 0.0 and m.grasp_wrenches is not None:
+        f_int_next = internal(W, act, f_internal + gain * (f_d - m.grasp_wrenches))
+        tip_load = f_d + f_int_next
+    V_g_r = np.einsum("nji,j->ni", W, V_o_r)
+    dV_g_r = np.einsum("nji,j->ni", W, dV_o_r) + grasp_velocity_drift(payload, m.X_o, m.V_o, V_o_r)
+    s_theta = np.zeros_like(theta)
+    s_theta[0] = Y_o.T @ (obj.V_O_r - obj.V_O)
+    out = OracleStep([], [], [], [], f_d, np.zeros((N, 4)), V_o_r, theta.copy(), f_int_next)
+    for i, robot in enumerate(robots):
+        q, zeta = m.q[i], m.zeta[i]
+        J_i = task_jacobian(robot, q)
+        dJ_i = task_jacobian_rate(robot, q, zeta)
+        vg, dvg = V_g_r[i].copy(), dV_g_r[i].copy()
+        if not nominal and not active[i] and commanded[i]:
+            # position feedback on the own grasp (docs/reconfiguration.md)
+            R_E = chain_poses(robot, q).R_W[-1]
+            p_E = chain_poses(robot, q).p_W[-1]
+            target = grasp_poses(payload, m.X_o)[i]
+            e = np.array([*(target[:3] - p_E), wrap_angle(target[3] - yaw_of(R_E))])
+            vg = vg + c.lam * e
+            dvg = dvg + c.lam * (W[i].T @ m.V_o - J_i @ zeta)
+        out.s[i] = vg - J_i @ zeta
+        zeta_r, dzeta_r = required_reduced_motion(J_i, dJ_i, vg, dvg, c.max_condition, m.t)
+        th = theta[offsets[i] : offsets[i + 1]]
+        if zhu:
+            extra = {
+                "K_bodies": np.array([np.diag(k) for k in c.settings.K_bodies[i]]),
+                "joint_damping": c.settings.joint_damping[i],
+            }
+            tip = tip_load[i]
+        else:
+            extra = {}
+            tip = tip_load[i] + c._Gamma[i] * out.s[i]
+        rec = vdc_recursion(robot, q, zeta, zeta_r, dzeta_r, th, tip, gravity=c.gravity, **extra)
+        commanded_i = nominal or commanded[i]
+        out.tau.append(rec.tau if commanded_i else np.zeros_like(rec.tau))
+        out.zeta_r.append(zeta_r)
+        out.dzeta_r.append(dzeta_r)
+        out.F_cut.append(rec.F_cut)
+        assert rec.motion.V_r is not None
+        nb = robot.n_bodies
+        e_b = rec.motion.V_r[:nb] - rec.motion.V[:nb]
+        if commanded_i:
+            s_theta[offsets[i] : offsets[i + 1]] = np.einsum("kij,ki->kj", rec.Y, e_b)
+    if not active.any():
+        s_theta[0] = 0.0  # the object's estimate is frozen when no grasp carries it
+    if c.adapt:
+        out.theta_next = projected_step(
+            theta.ravel(), s_theta.ravel(), c._rho, c.bounds, c.period
+        ).reshape(theta.shape)
+    return out
+
+
+def assert_close(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
+    np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=ATOL, err_msg=what)
+
+
+# (controller, options) of the cases; "fixed" and "oracle" are PaperVDC with adaptation off.
+VDC_CASES = {
+    "paper": {},
+    "zhu": {},
+    "fixed": {},
+    "oracle": {},
+    "paper-fint": {"internal_force_gain": 0.3},  # f_int set below, feedback on wrenches
+}
+
+
+def build(name: str, system: str, seed: int) -> PaperVDC | ZhuVDC:
+    robots = tuple(robot_of(k, f"r{i}", seed + i) for i, k in enumerate(SYSTEMS[system]))
+    payload = payload_of(len(robots))
+    base = name.split("-")[0]
+    options = dict(VDC_CASES[name])
+    if "internal_force_gain" in options:
+        rng = np.random.default_rng(seed)
+        options["f_int"] = rng.normal(size=(len(robots), 4)).tolist()
+        options["load_weights"] = rng.uniform(0.3, 1.0, len(robots)).tolist()
+    c = make_controller(base, robots, payload, brahmi2013_trajectory(), options)
+    assert isinstance(c, PaperVDC | ZhuVDC)
+    c.start_tolerance = np.inf  # random states: the algebra, not a start
+    return c
+
+
+def masks(N: int, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Every other state all active; otherwise a random grasp released (not active, not
+    commanded) and/or one left open but driven (not active, commanded)."""
+    active = np.ones(N, bool)
+    commanded = np.ones(N, bool)
+    if k % 2 == 1:
+        i = rng.integers(N)
+        active[i] = False
+        commanded[i] = bool(rng.integers(2))
+        if N > 2 and rng.integers(2):
+            j = (i + 1) % N
+            active[j] = commanded[j] = False
+    return active, commanded
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("system", list(SYSTEMS))
+@pytest.mark.parametrize("name", list(VDC_CASES))
+def test_vdc_step_equals_the_readable_oracle(name: str, system: str) -> None:
+    """100 random states per (controller, system), every mask combination: torques, required
+    velocities and accelerations, cut forces, f_d, s, the estimates after the step and the
+    internal-wrench state equal the oracle's to 1e-10."""
+    seed = 1000 + 17 * list(SYSTEMS).index(system) + list(VDC_CASES).index(name)
+    rng = np.random.default_rng(seed)
+    c = build(name, system, seed)
+    N = len(c.robots)
+    m0 = random_state(c.robots, rng, 0.0)
+    c.reset(m0)
+    lower, upper = c.bounds.lower.reshape(-1, 13), c.bounds.upper.reshape(-1, 13)
+    checked = 0
+    for k in range(100):
+        t = (k + 1) * c.period
+        m = random_state(c.robots, rng, t)
+        theta = rng.uniform(lower, upper)
+        c._theta_hat = theta.copy()
+        active, commanded = masks(N, k, rng)
+        c._reset_activity()
+        for i in range(N):
+            c.set_grasp_active(i, bool(active[i]))
+            c.set_robot_commanded(i, bool(commanded[i]))
+        f_internal = rng.normal(size=(N, 4)) if k % 3 == 0 else np.zeros((N, 4))
+        c._f_internal = f_internal.copy()
+        try:
+            ref = oracle_vdc_step(c, m, theta, active, commanded, f_internal)
+        except SingularityError:
+            with pytest.raises(SingularityError):
+                c.step(t, m)
+            c._forget_time()
+            continue
+        cmd = c.step(t, m)
+        checked += 1
+        diag = c.diagnostics(power_flows=False)
+        for i in range(N):
+            d = c.step_details(i)
+            assert_close(cmd.tau[i], ref.tau[i], f"tau[{i}] at state {k}")
+            if commanded[i] or (active.all() and commanded.all()):
+                assert_close(d["zeta_r"], ref.zeta_r[i], f"zeta_r[{i}] at state {k}")
+                assert_close(d["dzeta_r"], ref.dzeta_r[i], f"dzeta_r[{i}] at state {k}")
+                assert_close(d["F_cut"], ref.F_cut[i], f"F_cut[{i}] at state {k}")
+                assert_close(diag.zeta_r[i], ref.zeta_r[i], f"diag zeta_r[{i}] at state {k}")
+        assert_close(diag.f_d, ref.f_d, f"f_d at state {k}")
+        assert_close(diag.s, ref.s, f"s at state {k}")
+        assert_close(diag.V_o_r, ref.V_o_r, f"V_o_r at state {k}")
+        assert_close(diag.theta_hat_object, theta[0], f"theta used at state {k}")
+        assert_close(c.theta_hat, ref.theta_next, f"theta after the step at state {k}")
+        assert_close(c._f_internal, ref.f_internal, f"internal-wrench state at state {k}")
+        if name in ("fixed", "oracle"):
+            np.testing.assert_array_equal(c.theta_hat, theta)
+    assert checked >= 90  # nearly every random state is regular
+
+
+# --------------------------------------------------------------------------------------------
+# the grasp PD and the safe stop
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("system", list(SYSTEMS))
+def test_pd_step_equals_the_readable_oracle(system: str) -> None:
+    seed = 2000 + list(SYSTEMS).index(system)
+    rng = np.random.default_rng(seed)
+    robots = tuple(robot_of(k, f"r{i}", seed + i) for i, k in enumerate(SYSTEMS[system]))
+    payload = payload_of(len(robots))
+    c = make_controller("pd", robots, payload, brahmi2013_trajectory())
+    assert isinstance(c, GraspPD)
+    c.start_tolerance = np.inf
+    N = len(robots)
+    st = c.settings
+    c.reset(random_state(robots, rng, 0.0))
+    for k in range(100):
+        t = (k + 1) * st.period
+        m = random_state(robots, rng, t)
+        active, commanded = masks(N, k, rng)
+        c._reset_activity()
+        for i in range(N):
+            c.set_grasp_active(i, bool(active[i]))
+            c.set_robot_commanded(i, bool(commanded[i]))
+        nominal = bool(active.all() and commanded.all())
+        cmd = c.step(t, m)
+        X_d, V_d, _ = c.trajectory.evaluate(t)
+        W = grasp_map_blocks(payload, m.X_o)
+        act = np.ones(N, bool) if nominal else active
+        weight = np.array([0.0, 0.0, st.object_theta[0] * st.gravity, 0.0])
+        f_share = np.einsum("nij,j->ni", active_right_inverse(W, c._alpha, act), weight)
+        X_gd = grasp_poses(payload, X_d)
+        W_d = grasp_map_blocks(payload, X_d)
+        diag = c.diagnostics()
+        assert_close(diag.f_d, f_share, f"f_share at state {k}")
+        for i, robot in enumerate(robots):
+            poses = chain_poses(robot, m.q[i])
+            R_E = poses.R_W[-1]
+            X_g = np.array([*poses.p_W[-1], np.arctan2(R_E[1, 0], R_E[0, 0])])
+            e_x = X_gd[i] - X_g
+            e_x[3] = wrap_angle(e_x[3])
+            s = W_d[i].T @ V_d - task_jacobian(robot, m.q[i]) @ m.zeta[i]
+            assert_close(diag.s[i], s, f"s[{i}] at state {k}")
+            tip = f_share[i] + st.Kp * e_x + st.Kd * s
+            G_B = gravity_wrench(st.body_thetas[i], body_gravity(poses.R_W[: robot.n_bodies]))
+            F_cut = backward_recursion(robot, poses, G_B, tip_wrench(R_E, tip))
+            tau = oracle_torques(robot, generalized_forces(robot, F_cut))
+            assert_close(cmd.tau[i], tau if commanded[i] else 0.0 * tau, f"tau[{i}] at {k}")
+
+
+@pytest.mark.parametrize("kind", ["ref", "RPR", "RRRPRR", "P"])
+def test_safe_stop_equals_the_readable_oracle(kind: str) -> None:
+    rng = np.random.default_rng(3000 + len(kind))
+    robot = robot_of(kind, "r", 7)
+    theta = np.array([b.theta() for b in robot.body_inertias()]) * rng.uniform(0.5, 1.5)
+    q_hold = rng.uniform(-1.0, 1.0, robot.nq)
+    stop = SafeStop(robot, theta, q_hold)
+    st = stop.settings
+    for _ in range(100):
+        q = rng.uniform(-1.2, 1.2, robot.nq)
+        zeta = rng.normal(size=robot.n_dof)
+        poses = chain_poses(robot, q)
+        G_B = gravity_wrench(theta, body_gravity(poses.R_W[: robot.n_bodies]))
+        u = generalized_forces(robot, backward_recursion(robot, poses, G_B, np.zeros(6)))
+        u[0] -= st.k_v * zeta[0]
+        u[1] -= st.k_omega * zeta[1]
+        u[2:] += st.Kp * (q_hold[3:] - q[3:]) - st.Kd * zeta[2:]
+        assert_close(stop.generalized_forces(q, zeta), u, "u")
+        assert_close(stop.command(q, zeta), oracle_torques(robot, u), "tau")
+
+
+# --------------------------------------------------------------------------------------------
+# pieces of the kernels on their own
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kinds", [("P",), ("R",), ("ref", "RPR", "RRRPRR")])
+def test_chain_kinematics_equal_chain_motion(kinds: tuple[str, ...]) -> None:
+    """Poses, velocities, J_E (even for a 1-joint arm the VDC task refuses), the required
+    motion and the drift along the measured motion equal kinematics.chain_motion's."""
+    from comanip.control import _kernels as kernels
+
+    rng = np.random.default_rng(len(kinds))
+    robots = tuple(robot_of(k, f"r{i}", 40 + i) for i, k in enumerate(kinds))
+    ch = kernels.build_chains(robots)
+    ws = kernels.build_workspace(ch)
+    for _ in range(20):
+        q = [rng.uniform(-1.2, 1.2, r.nq) for r in robots]
+        zeta = [rng.normal(size=r.n_dof) for r in robots]
+        qf, zf = np.concatenate(q), np.concatenate(zeta)
+        for i, robot in enumerate(robots):
+            kernels._chain_kinematics(ch, ws, i, qf, zf, True)
+            ref = chain_motion(robot, q[i], zeta[i])
+            rows = slice(ch.body_start[i], ch.body_start[i + 1])
+            assert_close(ws.R_W[rows], ref.poses.R_W, "R_W")
+            assert_close(ws.p_W[rows], ref.poses.p_W, "p_W")
+            assert_close(ws.V[rows], ref.V, "V")
+            assert_close(ws.J_E[i, :, : robot.n_dof], ref.J[-1], "J_E")
+
+
+def test_regressor_table_applies_the_readable_regressor() -> None:
+    from comanip.control import _kernels as kernels
+
+    rng = np.random.default_rng(5)
+    feat, row, col, coef = kernels.regressor_table()
+    assert np.all(coef == np.round(coef))  # small integer coefficients: the table is exact
+    for _ in range(50):
+        dV, V, e = rng.normal(size=6), rng.normal(size=6), rng.normal(size=6)
+        w, g, th = rng.normal(size=3), rng.normal(size=3), rng.normal(size=13)
+        F, s = np.empty(6), np.empty(13)
+        kernels._regressor_apply(feat, row, col, coef, dV, V, w, g, th, e, F, s, True)
+        Y = regressor(dV, V, w, g)
+        assert_close(F, Y @ th, "Y θ")
+        assert_close(s, Y.T @ e, "Y^T e")
+
+
+def test_reconfig_helpers_equal_the_payload_inverses() -> None:
+    from comanip.control import active_internal_part, active_load_share
+
+    rng = np.random.default_rng(8)
+    payload = payload_of(5)
+    for _ in range(20):
+        X = rng.normal(size=4)
+        W = grasp_map_blocks(payload, X)
+        alpha = rng.uniform(0.2, 1.0, 5)
+        active = rng.integers(0, 2, 5).astype(bool)
+        F, f = rng.normal(size=4), rng.normal(size=(5, 4))
+        expected = np.einsum("nij,j->ni", active_right_inverse(W, alpha, active), F)
+        assert_close(active_load_share(W, alpha, active, F), expected, "W⁺ F")
+        assert_close(active_internal_part(W, active, f), internal(W, active, f), "internal")
+
+
+def test_a_one_joint_arm_is_refused_and_a_singular_jacobian_raises() -> None:
+    robots = (robot_of("R", "a", 1), li_ge_wang_2008("b"))
+    with pytest.raises(Exception, match="fewer than the 4-D grasp task"):
+        make_controller("paper", robots, brahmi2013_payload(), brahmi2013_trajectory())
+    robots2 = (li_ge_wang_2008("a"), li_ge_wang_2008("b"))
+    c = make_controller("paper", robots2, brahmi2013_payload(), brahmi2013_trajectory())
+    assert isinstance(c, PaperVDC)
+    c.start_tolerance = np.inf
+    rng = np.random.default_rng(2)
+    m = random_state(robots2, rng, 0.0)
+    c.reset(m)
+    q = list(m.q)
+    q[1] = q[1].copy()
+    q[1][4] = np.pi / 2  # cos q2 = 0: the reference arm's task Jacobian is singular
+    before = c.theta_hat
+    with pytest.raises(SingularityError, match="ill-conditioned"):
+        c.step(c.period, Measurement(c.period, tuple(q), m.zeta, m.X_o, m.V_o))
+    np.testing.assert_array_equal(c.theta_hat, before)  # a refused step changes nothing
+
+
+def test_kernels_are_controller_side_only() -> None:
+    """control._kernels imports neither the plant side (comanip.plant, comanip.compiled,
+    pinocchio, mujoco) nor is it imported by it."""
+    code = (
+        "import sys\n"
+        "import comanip.control._kernels\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('pinocchio', 'mujoco')\n"
+        "       or m.startswith(('comanip.plant', 'comanip.compiled', 'comanip.mujoco'))]\n"
+        "assert not bad, bad\n"
+        "for m in [m for m in list(sys.modules) if m.startswith('comanip')]:\n"
+        "    del sys.modules[m]\n"
+        "import comanip.plant\n"
+        "try:\n"
+        "    import comanip.compiled\n"
+        "except ImportError:\n"
+        "    pass\n"
+        "assert 'comanip.control._kernels' not in sys.modules\n"
+        "assert 'comanip.control' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
