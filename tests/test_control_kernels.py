@@ -88,8 +88,9 @@ def arm_robot(name: str, kinds: str, seed: int) -> MobileManipulator:
         )
         jt = JointType.PRISMATIC if kind == "P" else JointType.REVOLUTE
         joints.append(Joint(f"j{j}", jt, axis, origin))
-        A = rng.normal(scale=0.1, size=(3, 3))
-        inertia = A @ A.T + np.diag(rng.uniform(0.05, 0.2, 3))
+        # a full tensor: principal moments in [0.1, 0.2] (triangle inequality) rotated
+        R = rot_x(rng.uniform(-1, 1)) @ rot_y(rng.uniform(-1, 1)) @ rot_z(rng.uniform(-1, 1))
+        inertia = R @ np.diag(rng.uniform(0.1, 0.2, 3)) @ R.T
         links.append(
             Link(
                 f"l{j}",
@@ -272,7 +273,12 @@ def oracle_vdc_step(
 
 
 def assert_close(actual: np.ndarray, expected: np.ndarray, what: str) -> None:
-    np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=ATOL, err_msg=what)
+    """Equal to 1e-10 relative to the array's scale: the kernels reorder the float operations,
+    so an entry that is a cancelling sum of large terms (a cut force of a few N among 1e5 N at
+    a random state with a huge required acceleration) differs by round-off of the large terms,
+    not of the entry."""
+    scale = max(1.0, float(np.max(np.abs(expected), initial=0.0)))
+    np.testing.assert_allclose(actual, expected, rtol=RTOL, atol=ATOL * scale, err_msg=what)
 
 
 # (controller, options) of the cases; "fixed" and "oracle" are PaperVDC with adaptation off.
