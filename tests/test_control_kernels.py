@@ -551,3 +551,53 @@ def test_kernels_are_controller_side_only() -> None:
         "assert 'comanip.control' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.slow
+def test_controller_advance_runs_inside_another_compiled_function() -> None:
+    """The fused entry point: a compiled loop that calls controller_advance for several steps
+    (the desired motion held fixed, as a compiled loop would pass its own) gives the torques and
+    estimates of the Python step driven the same way."""
+    from numba import njit
+
+    from comanip.control import _kernels as kernels
+
+    @njit
+    def loop(n, lay, ib, fb, fr, theta, f_internal):  # type: ignore[no-untyped-def]
+        status = 0
+        for _ in range(n):
+            status = kernels.controller_advance(lay, ib, fb, fr, theta, f_internal)
+            if status != 0:
+                break
+        return status
+
+    rng = np.random.default_rng(77)
+    c = build("paper", "mixed-3", 5)
+    ref = build("paper", "mixed-3", 5)
+    m = random_state(c.robots, rng, 0.0)
+    c.reset(m)
+    ref.reset(m)
+    X_d, V_d, A_d = c.trajectory.evaluate(0.0)
+
+    class Frozen:  # the same desired motion at every step
+        def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return X_d, V_d, A_d
+
+    ref.trajectory = Frozen()  # type: ignore[assignment]
+    for k in range(5):
+        cmd = ref.step(k * ref.period, m)
+    fast = c._fast_state()
+    p, fr = fast.packed, fast.frames[0]
+    np.concatenate(m.q, out=fr.v["q"])
+    np.concatenate(m.zeta, out=fr.v["zeta"])
+    fr.v["f_meas"][:] = m.grasp_wrenches
+    for name, value in (("X_o", m.X_o), ("V_o", m.V_o), ("X_d", X_d), ("V_d", V_d), ("A_d", A_d)):
+        p.f[name][:] = value
+    p.i["flags"][kernels.FLAG_NOMINAL] = 1
+    p.i["flags"][kernels.FLAG_F_MEAS] = 1
+    theta, f_internal = c._theta_hat.copy(), c._f_internal.copy()
+    assert loop(5, p.layout, p.ib, p.fb, fr.buffer, theta, f_internal) == kernels.OK
+    ds = fast.dof_start
+    for i in range(len(c.robots)):
+        assert_close(fr.v["tau"][ds[i] : ds[i + 1]], cmd.tau[i], f"tau[{i}]")
+    assert_close(theta, ref.theta_hat, "theta after 5 steps")
