@@ -48,6 +48,7 @@ against (tests/test_control_kernels.py). The virtual power flows are computed on
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from types import ModuleType
@@ -334,6 +335,17 @@ class _Fast:
         self.q_start = p.i["q_start"].copy()
         self.dof_start = p.i["dof_start"].copy()
         self.body_start = p.i["body_start"].copy()
+        ds = [int(d) for d in self.dof_start]
+        self.tau_slices = tuple(slice(a, b) for a, b in itertools.pairwise(ds))
+        # X_o, V_o, X_d, V_d, A_d are consecutive in the float buffer: one copy per step
+        start = int(p.layout[_kernels.F_X_O, 0])
+        self.inputs = p.fb[start : start + 20]
+        assert all(
+            int(p.layout[row, 0]) == start + 4 * j
+            for j, row in enumerate(
+                (_kernels.F_X_O, _kernels.F_V_O, _kernels.F_X_D, _kernels.F_V_D, _kernels.F_A_D)
+            )
+        )
 
 
 class _VDCBase(MeasurementContract, GraspActivity):
@@ -483,6 +495,9 @@ class _VDCBase(MeasurementContract, GraspActivity):
 
         self._p_grasp = np.array([g.position for g in payload.grasps])
         self._grasp_yaw = np.array([g.yaw for g in payload.grasps])
+        # shapes of a measurement: X_o and V_o, then (q, ζ) per robot
+        self._task_shape = (k,)
+        self._robot_shapes = tuple(((r.nq,), (r.n_dof,)) for r in self.robots)
 
         self._theta_hat = self._theta0.copy()
         # (θ̂ used, Yᵀ(V_r − V)) of the last step, to redo its update over the actual interval
@@ -522,6 +537,17 @@ class _VDCBase(MeasurementContract, GraspActivity):
         return self._bounds
 
     def _check_measurement(self, m: Measurement) -> None:
+        if (
+            len(m.q) == self._N
+            and len(m.zeta) == self._N
+            and np.shape(m.X_o) == self._task_shape
+            and np.shape(m.V_o) == self._task_shape
+            and all(
+                np.shape(q) == sq and np.shape(z) == sz
+                for q, z, (sq, sz) in zip(m.q, m.zeta, self._robot_shapes, strict=True)
+            )
+        ):
+            return  # the usual case, checked cheaply; otherwise the detailed messages below
         N = self._N
         if len(m.q) != N or len(m.zeta) != N:
             raise DimensionError(
@@ -601,15 +627,11 @@ class _VDCBase(MeasurementContract, GraspActivity):
         p = fast.packed
         prev = fast.frames[fast.current]
         frame = fast.frames[1 - fast.current]
-        fv, f, ints = frame.v, p.f, p.i
+        fv, ints = frame.v, p.i
         np.concatenate(m.q, out=fv["q"])
         np.concatenate(m.zeta, out=fv["zeta"])
-        f["X_o"][:] = m.X_o
-        f["V_o"][:] = m.V_o
         X_d, V_d, A_d = self.trajectory.evaluate(t)
-        f["X_d"][:] = X_d
-        f["V_d"][:] = V_d
-        f["A_d"][:] = A_d
+        np.concatenate((m.X_o, m.V_o, X_d, V_d, A_d), out=fast.inputs)
         frame.has_f_meas = m.grasp_wrenches is not None
         if frame.has_f_meas:
             fv["f_meas"][:] = m.grasp_wrenches
@@ -646,9 +668,8 @@ class _VDCBase(MeasurementContract, GraspActivity):
         self._prev_t = float(t)
         self._last = frame
         fast.current = 1 - fast.current
-        ds = fast.dof_start
-        tau = fv["tau"]
-        return Command(tuple(tau[ds[i] : ds[i + 1]].copy() for i in range(self._N)))
+        tau = fv["tau"].copy()
+        return Command(tuple(tau[sl] for sl in fast.tau_slices))
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
