@@ -78,6 +78,24 @@ class Recorder:
             self._series[name] = series
         series.put(row, v, self.chunk_rows)
 
+    def put_rows(self, row: int, name: str, values: Any) -> None:
+        """Set samples ``row, row + 1, ...`` of series ``name`` from the rows of ``values``
+        (a block of rows at once: the compiled loop's segments)."""
+        v = np.asarray(values, dtype=float)
+        series = self._series.get(name)
+        if series is None:
+            series = _Series(v.shape[1:])
+            self._series[name] = series
+        c = self.chunk_rows
+        done = 0
+        while done < len(v):
+            chunk, r = divmod(row + done, c)
+            while len(series.chunks) <= chunk:
+                series.chunks.append(np.full((c, *series.shape), np.nan))
+            n = min(c - r, len(v) - done)
+            series.chunks[chunk][r : r + n] = v[done : done + n]
+            done += n
+
     def close_row(self, row: int) -> None:
         """Mark rows up to ``row`` as recorded."""
         self.rows = max(self.rows, row + 1)

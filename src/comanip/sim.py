@@ -55,6 +55,7 @@ from comanip.stages import Actuators, Sensors
 from comanip.status import RunOutcome, RunStatus
 
 if TYPE_CHECKING:
+    from comanip.fused_loop import FusedLoop
     from comanip.payload import Payload
     from comanip.trajectories import Trajectory
 
@@ -408,6 +409,7 @@ def simulate(
     robot_names: Sequence[str] = (),
     meta: Mapping[str, Any] | None = None,
     extras: Mapping[str, FloatArray] | None = None,
+    fused: bool = True,
 ) -> SimResult:
     """Run ``controller`` on ``plant`` from ``initial_state`` (module docstring).
 
@@ -445,6 +447,10 @@ def simulate(
         Where the bar goes (default stderr).
     controller_name, robot_names, meta, extras
         Labels, metadata and extra arrays stored with the result.
+    fused : bool
+        Take the compiled loop (:mod:`comanip.fused_loop`: many control steps per numba call)
+        when the run qualifies; False forces the Python loop. ``meta["loop"]`` says which ran
+        (``"compiled"`` or ``"python"``) and ``meta["loop_reason"]`` why not the compiled one.
 
     Returns
     -------
@@ -480,6 +486,8 @@ def simulate(
     wall0 = time.perf_counter()
     k = 0
     outcome = RunOutcome(RunStatus.COMPLETED, "completed")
+    fast: FusedLoop | None = None
+    loop_reason = "not started"
 
     def record_state(row: int, state: PlantStateLike, residual: FloatArray) -> None:
         X_d, V_d, _ = trajectory.evaluate(state.t)
@@ -514,7 +522,42 @@ def simulate(
                 )
             for i in open_at_start:
                 controller.set_grasp_active(i, False)  # type: ignore[attr-defined]
-        for k in range(n_steps + 1):
+        if not fused:
+            loop_reason = "fused = False"
+        elif getattr(plant, "kernel_params", None) is None:  # no numba import for the others
+            loop_reason = f"plant {type(plant).__name__} is not compiled"
+        else:
+            from comanip.fused_loop import FusedLoop
+
+            built = FusedLoop.build(
+                plant,
+                controller,
+                trajectory,
+                settings,
+                sensors=sensors,
+                actuators=actuators,
+                supervisor=supervisor,
+                events=pending,
+                initial_state=initial_state,
+            )
+            if isinstance(built, str):
+                loop_reason = built
+            else:
+                fast, loop_reason = built, ""
+        python_next = False  # the fused loop handed a step over: Python runs it
+        k = 0
+        while k <= n_steps:
+            # The compiled loop runs the steps it can; a stop request, the last step and a
+            # step it hands over run below, in Python.
+            stop_asked = stop is not None and stop.signal is not None
+            if fast is not None and not python_next and k < n_steps and not stop_asked:
+                k_new, python_next, ctx.state = fast.run(k, n_steps, ctx.state, rec)
+                fast.sync_sensors(sensors)
+                if bar is not None and k_new // 100 > k // 100:
+                    bar.update(100 * (k_new // 100 - k // 100))
+                k = k_new
+                continue
+            python_next = False
             state = ctx.state
             t = state.t
             try:
@@ -630,6 +673,9 @@ def simulate(
             ctx.state = state
             if bar is not None and k % 100 == 99:
                 bar.update(100)
+            if fast is not None:
+                fast.after_python_step(t, f)
+            k += 1
     except _RunStoppedError as exc:
         outcome = exc.outcome
     except SimulationDivergedError as exc:
@@ -673,6 +719,8 @@ def simulate(
         "detections": [{"time": t, "kind": kd, "robot": i} for t, kd, i in ctx.detections],
         "failure": outcome.failure(),
         "outcome": outcome.to_dict(),
+        "loop": "python" if fast is None else "compiled",
+        "loop_reason": loop_reason,
         **(dict(meta) if meta else {}),
     }
     return _assemble(

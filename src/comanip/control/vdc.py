@@ -650,6 +650,58 @@ class _VDCBase(MeasurementContract, GraspActivity):
         tau = fv["tau"]
         return Command(tuple(tau[ds[i] : ds[i + 1]].copy() for i in range(self._N)))
 
+    # ------------------------------------------------------------------ fused loops
+    def compiled_step(self) -> dict[str, Any] | None:
+        """The compiled step's arrays for a loop that calls
+        :func:`comanip.control._kernels.controller_advance` itself (``comanip.fused_loop``),
+        or None when this controller's state makes that unsafe (a grasp inactive or a robot
+        not commanded, or an adaptation redo pending under ``adapt_time_step``).
+
+        Keys: ``layout``, ``ib``, ``fb``, ``frames`` (the two frame buffers, alternated as
+        :meth:`step` does), ``current`` (the frame of the last good step), ``theta`` (θ̂, updated
+        in place), ``f_internal`` (updated in place), ``theta_rows`` (row offsets of the bodies
+        in θ̂). After the loop, :meth:`compiled_steps_done` brings the Python side up to date.
+        """
+        if not self._nominal or (self.adapt and self.adapt_time_step):
+            return None
+        fast = self._fast_state()
+        p = fast.packed
+        return {
+            "layout": p.layout,
+            "ib": p.ib,
+            "fb": p.fb,
+            "frames": tuple(f.buffer for f in fast.frames),
+            "current": fast.current,
+            "theta": self._theta_hat,
+            "f_internal": self._f_internal,
+            "theta_rows": np.array(self._offsets, dtype=np.int64),
+        }
+
+    def compiled_frame(self) -> int:
+        """The frame buffer of the last good step (the next step writes the other)."""
+        return int(self._fast_state().current)
+
+    def compiled_steps_done(self, t_last: float, t_before: float | None, last_frame: int) -> None:
+        """Record that compiled steps ran, the last at ``t_last`` into frame ``last_frame`` (the
+        one before at ``t_before``, None if it was the first since reset): the state
+        :meth:`step` would have left."""
+        fast = self._fast_state()
+        frame = fast.frames[last_frame]
+        prev = fast.frames[1 - last_frame]
+        frame.t = float(t_last)
+        frame.nominal = True
+        frame.has_f_meas = bool(fast.packed.i["flags"][fast.kernels.FLAG_F_MEAS])
+        frame.active[:] = self._active
+        have_prev = t_before is not None and t_last > t_before
+        frame.prev_zeta = prev.v["zeta"] if have_prev else None
+        frame.h = float(t_last - t_before) if have_prev and t_before is not None else 0.0
+        frame.diagnostics = None
+        frame.diagnostics_have_flows = False
+        self._prev_t = float(t_last)
+        self._last_step_t = float(t_last)
+        self._last = frame
+        fast.current = last_frame
+
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
         """Diagnostics of the last step (computed on the first call after the step).

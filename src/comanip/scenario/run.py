@@ -214,10 +214,12 @@ def run_on_plant(
     progress: bool | None = None,
     progress_file: TextIO | None = None,
     meta: Mapping[str, Any] | None = None,
+    fused: bool = True,
 ) -> SimResult:
     """Run a built scenario's stages (module docstring) around any ``plant`` from
     ``initial_state``: what :func:`run_scenario` does with the scenario's own plant, and
-    :func:`comanip.mujoco_run.run_on_mujoco` with the MuJoCo plant."""
+    :func:`comanip.mujoco_run.run_on_mujoco` with the MuJoCo plant. ``fused = False`` keeps
+    the Python loop where the compiled one would qualify (:func:`comanip.sim.simulate`)."""
     sc = built.scenario
     ctrl: Controller = controller if controller is not None else built.make_controller()
     gravity = float(built.controller_options.get("gravity", GRAVITY))
@@ -248,5 +250,6 @@ def run_on_plant(
         robot_names=tuple(r.name for r in built.robots),
         meta=info,
         extras=_estimate_extras(built),
+        fused=fused,
     )
     return dataclasses.replace(result, scenario=scenario_to_dict(sc))
