@@ -13,12 +13,18 @@ Printed:
    squares fit and its R², and the plant-only real-time factor (1 ms / µs per step);
 4. the closed loop (``comanip run brahmi2013`` for 1 s, paper controller, 1 ms control and plant
    steps) on both backends: µs per control step of the whole loop, of the plant (2.), and the
-   rest (controller, sensors, guards, recording: loop minus plant), and the real-time factor.
+   rest (controller, sensors, guards, recording: loop minus plant), and the real-time factor;
+5. issue 12's acceptance 2: the brahmi2013 closed loop as ``make run`` runs it (paper, 12 s,
+   every step recorded) on the Pinocchio backend (Python loop) and on the compiled backend
+   (the fused loop of comanip.fused_loop, ``meta["loop"]``), and the compiled backend's Python
+   loop for reference, side by side: wall time, real-time factor, the ratio, and the load
+   average beside them; then the fused loop's µs per control step against N (the four_robots
+   scenario's circle layout with N robots, 0.2 s) with the a + b·N fit and R².
 
 N robots (the reference robot, DESIGN §3) hold a 1 kg object at grasps on a circle of radius
 0.5 m, assembled by comanip.robots.assemble, with a consistent non-zero velocity. Best of 5
 repeats; a loaded machine shows in the figures. Not a test: run
-``python bench/bench_backend.py``.
+``python bench/bench_backend.py`` (``--acceptance``: section 5 only).
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from comanip.payload import Grasp, Payload, grasp_velocities
 from comanip.plant import Plant, PlantState
 from comanip.rigid_body import RigidBodyInertia
 from comanip.robots import assemble, li_ge_wang_2008
+from comanip.scenario.run import run_on_plant
 
 REPEATS = 5
 RADIUS = 0.5
@@ -196,12 +203,85 @@ def closed_loop(plant_us: tuple[float, float]) -> None:
         print(f"{engine:>10} {loop:13.0f} {p_us:9.0f} {loop - p_us:8.0f} {rtf:12.2f}")
 
 
+def acceptance_loop() -> None:
+    """Section 5: the 12 s reference run on both backends, in this run."""
+    from comanip.scenario import build, load_scenario
+    from comanip.scenario.run import run_scenario
+
+    print("\nclosed loop as `make run`: brahmi2013, paper, 12 s, every step recorded")
+    print(f"{'backend':>10} {'loop':>9} {'wall s':>8} {'x real time':>12} {'load 1 min':>11}")
+    walls: dict[str, float] = {}
+    for engine, fused in (("pinocchio", True), ("compiled", False), ("compiled", True)):
+        built = build(load_scenario("brahmi2013", [f'plant.engine="{engine}"']))
+        if engine == "compiled":  # compile or load the kernels outside the timing
+            short = build(
+                load_scenario("brahmi2013", ["scenario.duration=0.01", 'plant.engine="compiled"'])
+            )
+            run_on_plant(short, short.plant, short.initial_state, fused=fused)
+        t0 = time.perf_counter()
+        r = run_on_plant(built, built.plant, built.initial_state, fused=fused)
+        wall = time.perf_counter() - t0
+        assert r.success, r.message
+        loop = r.meta["loop"]
+        walls[f"{engine}/{loop}"] = wall
+        load = os.getloadavg()[0]
+        print(f"{engine:>10} {loop:>9} {wall:8.3f} {12.0 / wall:12.1f} {load:11.2f}")
+    ratio = walls["pinocchio/python"] / walls["compiled/compiled"]
+    print(f"ratio pinocchio / compiled fused: {ratio:.1f}x (acceptance: >= 150x, <= 0.060 s)")
+    del run_scenario
+
+
+def fused_scaling() -> None:
+    """Section 5, second part: the fused closed loop's cost against N."""
+    from pathlib import Path
+
+    import comanip.scenarios
+    from comanip.scenario import build, load_scenario
+
+    text = (Path(comanip.scenarios.__file__).parent / "four_robots.toml").read_text()
+    robot = '[[robots]]\npreset = "li_ge_wang_2008"\nheading = 1.5707963267948966\n\n'
+    head, rest = text.split("[[robots]]", 1)
+    rest = rest[rest.index("[payload]") :]
+    print("\nfused closed loop (paper controller, compiled plant) against N: 0.2 s runs")
+    print(f"{'N':>3} {'µs/control step':>16} {'x real time':>12}")
+    ns, us = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in NS:
+            body = rest.replace(
+                "n = 4, radius = 0.5", f"n = {n}, radius = {0.5 * max(1.0, n / 4):g}"
+            )
+            path = Path(tmp) / f"n{n}.toml"
+            path.write_text(head + robot * n + body)
+            try:
+                built = build(
+                    load_scenario(path, ["scenario.duration=0.2", 'plant.engine="compiled"'])
+                )
+                run_on_plant(built, built.plant, built.initial_state)  # warm-up
+                t0 = time.perf_counter()
+                r = run_on_plant(built, built.plant, built.initial_state)
+                wall = time.perf_counter() - t0
+            except Exception as exc:  # a layout the assembly refuses: say so, go on
+                print(f"{n:3d} failed: {exc}")
+                continue
+            assert r.meta["loop"] == "compiled", r.meta["loop_reason"]
+            per = wall / (len(r.t) - 1) * 1e6
+            ns.append(n)
+            us.append(per)
+            print(f"{n:3d} {per:16.1f} {1e3 * DT * 1e3 / per:12.1f}")
+    if len(ns) >= 3:
+        a, b, r2 = fit(ns, us)
+        print(f"fit fused loop: µs/control step = {a:.2f} + {b:.3f}·N, R² = {r2:.5f}")
+
+
 def main() -> None:
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     compile_times()
-    first = scaling()
-    closed_loop(first)
+    if "--acceptance" not in sys.argv:
+        first = scaling()
+        closed_loop(first)
+    acceptance_loop()
+    fused_scaling()
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from comanip.compiled import _kernels as pk
 from comanip.control import _kernels as ck
-from comanip.trajectories import QuinticSinusoid, Trajectory
+from comanip.trajectories import QuinticSinusoid, Trajectory, quintic_blend
 
 __all__ = ["FusedLoop", "desired_grid", "fused_segment"]
 
@@ -281,12 +281,10 @@ def desired_grid(trajectory: Trajectory, t: FloatArray) -> tuple[FloatArray, ...
     """
     if type(trajectory) is QuinticSinusoid:
         T = trajectory.duration
-        tau = t / T
-        inside = (tau > 0.0) & (tau < 1.0)
-        tc = np.where(inside, tau, 0.5)
-        s = np.where(inside, tc**3 * (10.0 + tc * (-15.0 + 6.0 * tc)), np.where(tau <= 0, 0, 1))
-        ds = np.where(inside, 30.0 * tc**2 * (1.0 - tc) ** 2, 0.0)
-        dds = np.where(inside, 60.0 * tc * (1.0 - tc) * (1.0 - 2.0 * tc), 0.0)
+        # The blend per instant, in Python: its powers are libm's pow, which numpy's vectorised
+        # power (SIMD on this kind of machine) does not reproduce to the last bit.
+        blend = np.array([quintic_blend(float(ti) / T) for ti in t], dtype=float).reshape(-1, 3)
+        s, ds, dds = blend[:, 0], blend[:, 1], blend[:, 2]
         ds, dds = ds / T, dds / T**2
         delta = trajectory.end - trajectory.start
         X = trajectory.start + delta * s[:, None]

@@ -28,6 +28,14 @@ instant ``t_k >= time``; a :class:`~comanip.interfaces.ReconfigurableController`
 release or attach ``detection_delay`` later (``meta["detections"]``). Runs with events or open
 grasps also record the attachment mask per sample (``extras["attached"]``).
 
+The compiled loop: on a :class:`~comanip.compiled.CompiledPlant` with a controller that exposes
+its compiled step (the VDC controllers' ``compiled_step``), exact sensors, saturation-only
+actuators, no events, no open grasps and no power flows recorded, the steps above run many at a
+time in one numba call (:mod:`comanip.fused_loop`), with the same results to the last bit
+(tests/test_fused_loop.py); Python keeps the stop request, the progress bar, the last step and
+any step where a guard, the controller or the plant would fail (the compiled loop hands it back
+untouched). ``meta["loop"]`` is ``"compiled"`` or ``"python"`` (``meta["loop_reason"]``: why).
+
 Building a run from a scenario file is :func:`comanip.scenario.run_scenario`.
 """
 
