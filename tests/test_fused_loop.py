@@ -119,6 +119,19 @@ def test_a_guard_trip_is_the_python_loops_failure(guard: str, quantity: str) -> 
     _assert_same_arrays(fast, slow)
 
 
+@pytest.mark.slow
+def test_a_controller_singularity_mid_run_is_the_python_loops_failure() -> None:
+    # the task Jacobians' condition number grows from 6.0 at the start: the step where it
+    # passes 6.001 fails in the controller kernel, whose estimates must come back untouched
+    built = _built("paper", 0.3, "controller.max_condition=6.001")
+    fast, slow = _run(built, True), _run(built, False)
+    assert fast.meta["loop"] == "compiled"
+    assert fast.meta["outcome"]["status"] == RunStatus.CONTROLLER_SINGULAR.value
+    assert fast.meta["outcome"] == slow.meta["outcome"]
+    assert 1 < fast.meta["outcome"]["step"] < 300
+    _assert_same_arrays(fast, slow)
+
+
 class _StopAfter(StopRequest):
     """A stop request that arrives once ``polls`` polls have seen none."""
 
