@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from comanip.fused_loop import desired_grid
+from comanip.fused_loop import desired_grid, flush_stale_cache
 from comanip.scenario import load_scenario, with_controller
 from comanip.scenario.build import build
 from comanip.scenario.run import run_on_plant
@@ -166,3 +166,27 @@ def test_an_interrupted_fused_run_keeps_its_prefix() -> None:
     )
     np.testing.assert_array_equal(stopped.X_o[-1], full.X_o[step])
     assert np.all(np.isnan(stopped.tau[0][-1]))
+
+
+class _FakeCache:
+    def __init__(self, path: str) -> None:
+        self._cache_path = path
+        self.flushes = 0
+
+    def flush(self) -> None:
+        self.flushes += 1
+
+
+class _FakeKernel:
+    def __init__(self, path: str) -> None:
+        self._cache = _FakeCache(path)
+
+
+def test_a_cache_compiled_with_other_kernel_files_is_flushed(tmp_path: Any) -> None:
+    kernel = _FakeKernel(str(tmp_path))
+    assert flush_stale_cache(kernel)  # no stamp yet: flushed, stamped
+    assert kernel._cache.flushes == 1
+    assert not flush_stale_cache(kernel)  # the same kernel files: kept
+    (tmp_path / "fused_loop.fused_segment.deps").write_text("an older hash")
+    assert flush_stale_cache(kernel)  # a kernel file changed: flushed again
+    assert kernel._cache.flushes == 2

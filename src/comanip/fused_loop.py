@@ -34,6 +34,7 @@ share nothing with each other.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from typing import Any
@@ -512,3 +513,38 @@ class FusedLoop:
         put(row0, "s", out_s[:n])
         put(row0, "grasp_wrenches", out_F[:n])
         rec.close_row(row0 + n - 1)
+
+
+def flush_stale_cache(kernel: Any = fused_segment) -> bool:
+    """Flush ``kernel``'s numba cache if the kernel files it calls changed since it was
+    cached; True if it flushed.
+
+    numba keys a cached function on its own file only: a cached :func:`fused_segment` keeps the
+    plant and controller kernels it was compiled with, whatever later edits to
+    ``comanip/compiled/_kernels.py`` and ``comanip/control/_kernels.py``. A hash of those two
+    files beside the cache (``fused_loop.fused_segment.deps``) tells; run at import.
+    """
+    import hashlib
+    from pathlib import Path
+
+    cache = getattr(kernel, "_cache", None)
+    where = getattr(cache, "_cache_path", None)
+    if cache is None or where is None:  # caching off: nothing stale
+        return False
+    digest = hashlib.sha256()
+    for module in (pk, ck):
+        digest.update(Path(str(module.__file__)).read_bytes())
+    stamp = Path(where) / "fused_loop.fused_segment.deps"
+    try:
+        if stamp.read_text() == digest.hexdigest():
+            return False
+    except OSError:
+        pass
+    cache.flush()
+    # a read-only cache directory: numba does not write there either
+    with contextlib.suppress(OSError):
+        stamp.write_text(digest.hexdigest())
+    return True
+
+
+flush_stale_cache()
