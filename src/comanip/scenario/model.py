@@ -1182,9 +1182,7 @@ class Scenario(Section):
                 )
             # The default backend is the compiled one where it covers the scenario and the
             # Pinocchio reference elsewhere; the resolved scenario records which.
-            object.__setattr__(
-                self, "plant", self.plant.model_copy(update={"engine": "pinocchio"})
-            )
+            object.__setattr__(self, "plant", self.plant.model_copy(update={"engine": "pinocchio"}))
         duration = self.scenario.duration
         for k, ev in enumerate(self.events):
             if ev.time > duration:
