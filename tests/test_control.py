@@ -41,6 +41,7 @@ from comanip.control._batch import (
     regressor_batch,
 )
 from comanip.control.recursion import (
+    actuator_torques,
     object_body_motion,
     object_required_velocity,
     object_task_wrench,
@@ -380,7 +381,9 @@ def test_required_reduced_motion_singular_and_redundant() -> None:
     zeta_r, dzeta_r = required_reduced_motion(J, dJ, V, 2 * V)
     np.testing.assert_allclose(J @ zeta_r, V, atol=1e-12)
     np.testing.assert_allclose(zeta_r, np.linalg.pinv(J) @ V, atol=1e-12)
-    np.testing.assert_allclose(dzeta_r, np.linalg.pinv(J) @ (2 * V - dJ @ zeta_r), atol=1e-12)
+    # The exact derivative (docs/deviations.md (p)): J dζ_r + dJ ζ_r = dV_g_r; it is checked
+    # against finite differences along a trajectory in tests/test_control_sixdof.py.
+    np.testing.assert_allclose(J @ dzeta_r + dJ @ zeta_r, 2 * V, atol=1e-12)
     with pytest.raises(SingularityError, match="columns"):
         required_reduced_motion(np.ones((4, 3)), np.ones((4, 3)), V, V)
 
@@ -447,7 +450,12 @@ def test_controller_step_equals_pure_recursion(n_robots: int | str, name: str) -
         ref = vdc_recursion(
             robot, m.q[i], m.zeta[i], d["zeta_r"], d["dzeta_r"], d["theta_hat"], d["tip"], **extra
         )
-        np.testing.assert_allclose(cmd.tau[i], ref.tau, rtol=1e-12, atol=1e-10)
+        tau_ref = ref.tau
+        if robot.n_dof > 4:  # redundant: the self-motion damping c (I - J⁺J)(ζ_r - ζ), c = 20
+            J = task_jacobian(robot, m.q[i])
+            P = np.eye(robot.n_dof) - np.linalg.pinv(J) @ J
+            tau_ref = actuator_torques(robot, ref.u + 20.0 * P @ (d["zeta_r"] - m.zeta[i]))
+        np.testing.assert_allclose(cmd.tau[i], tau_ref, rtol=1e-12, atol=1e-10)
         np.testing.assert_allclose(d["F_cut"], ref.F_cut, rtol=1e-12, atol=1e-10)
     # the grasp wrenches reproduce the object's required wrench: W f_d = F_o_r (eqs. 8, 17)
     X_d, V_d, A_d = brahmi2013_trajectory().evaluate(m.t)

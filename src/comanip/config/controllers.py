@@ -23,6 +23,8 @@ from comanip.config.kinds import Gain, Real, Section, Vector, refuse
 __all__ = [
     "CONTROLLER_OPTION_MODELS",
     "GAIN_BOUND",
+    "GAMMA_4DOF",
+    "GAMMA_6DOF",
     "RESERVED_CONTROLLER_KEYS",
     "ControllerOptions",
     "ControllerSpec",
@@ -36,6 +38,17 @@ __all__ = [
 
 GRAVITY = 9.81
 """Gravity acceleration of the controllers' models, m/s² (comanip.spatial.GRAVITY)."""
+
+GAMMA_4DOF = (200.0, 200.0, 200.0, 200.0)
+"""Γ_i's default diagonal, the paper's (4-DoF task)."""
+
+GAMMA_6DOF = (200.0, 200.0, 200.0, 20.0, 20.0, 20.0)
+"""What the default Γ_i stands for in the 6-DoF task: the paper's 200 on the force rows, 20 on
+the moment rows. Why 20: with a zero-order hold the grasp-level feedback needs ``Γ T / I < 2``
+for the smallest effective inertia I it drives (a first-order loop ``s_{k+1} = (1 - Γ T / I)
+s_k``); the moment rows act on the wrist and the object's share in rotation, of the order of
+1e-2 kg·m² for a UR5-like wrist and a few kg of payload, where 200 N·m·s/rad at T = 1 ms
+diverges (docs/sixdof_control.md)."""
 
 GAIN_BOUND = 1e9
 """Largest magnitude of any gain or wrench setpoint: a gain of 1e9 (N/(m/s)) on a kilogram at
@@ -85,6 +98,33 @@ _F_INT = Annotated[
 ]
 
 
+_POSTURE = Annotated[
+    float | tuple[Any, ...] | None,
+    Gain(Real(ge=-1e3, le=1e3)),
+    Field(
+        description="redundant robots: the arm posture the null-space velocity moves toward, rad "
+        "or m: one number for every joint, one value per arm joint for every robot, or N such "
+        "lists; each in [-1e3, 1e3] (default: the start configuration's arm joints)"
+    ),
+]
+_POSTURE_GAIN = Annotated[
+    float,
+    Real(ge=0.0, le=1e6),
+    Field(
+        description="redundant robots: K_n of the null-space posture velocity "
+        "(I - J⁺J) K_n (q_posture - q_arm), 1/s, in [0, 1e6] (0: minimum-norm ζ_r)"
+    ),
+]
+_NULL_DAMPING = Annotated[
+    float,
+    _GAIN,
+    Field(
+        description="redundant robots: damping c (I - J⁺J)(ζ_r - ζ) of the self-motion, in the "
+        "reduced coordinates' force units, in [0, 1e9] (0: off)"
+    ),
+]
+
+
 class ControllerOptions(Section):
     """Base of the ``[controller]`` models: ``name`` selects the model; the other fields are
     the controller's options (:attr:`options`)."""
@@ -120,9 +160,10 @@ class VDCOptions(ControllerOptions):
         Field(
             description="the diagonal of Γ_i, N·s/m and N·m·s/rad: one number, k values for "
             "every robot, or N lists of k; each in [0, 1e9] (Γ >= 0: the paper's printed -Γ s "
-            "destabilises)"
+            "destabilises). The default is the paper's 4-DoF value; for the 6-DoF task it "
+            "stands for (200, 200, 200, 20, 20, 20)"
         ),
-    ] = (200.0, 200.0, 200.0, 200.0)
+    ] = GAMMA_4DOF
     max_condition: _MAX_CONDITION = 1e8
     gravity: _GRAVITY = GRAVITY
     feedback_sign: Annotated[
@@ -143,6 +184,9 @@ class VDCOptions(ControllerOptions):
     ] = 0.0
     load_weights: _LOAD_WEIGHTS = None
     f_int: _F_INT = None
+    posture: _POSTURE = None
+    posture_gain: _POSTURE_GAIN = 1.0
+    null_damping: _NULL_DAMPING = 20.0
 
     @model_validator(mode="after")
     def _sign_is_plus_or_minus_one(self) -> VDCOptions:
@@ -203,6 +247,9 @@ class ZhuOptions(ControllerOptions):
     gravity: _GRAVITY = GRAVITY
     load_weights: _LOAD_WEIGHTS = None
     f_int: _F_INT = None
+    posture: _POSTURE = None
+    posture_gain: _POSTURE_GAIN = 1.0
+    null_damping: _NULL_DAMPING = 20.0
 
 
 class PDOptions(ControllerOptions):

@@ -61,9 +61,16 @@ __all__ = [
     "body_gravity",
     "cut_power_flows",
     "generalized_forces",
+    "null_space_projector",
     "object_body_motion",
+    "object_body_motion_6d",
     "object_required_velocity",
+    "object_required_velocity_6d",
     "object_task_wrench",
+    "object_world_wrench",
+    "pose_error_and_rate",
+    "posture_velocity",
+    "quaternion_error",
     "required_reduced_motion",
     "task_jacobian_and_rate",
     "tip_wrench",
@@ -172,6 +179,158 @@ def object_task_wrench(R_WO: ArrayLike, F_O: ArrayLike) -> FloatArray:
     return np.array([*(R @ F[:3]), m[2]])
 
 
+def quaternion_error(R_d: ArrayLike, R: ArrayLike) -> tuple[float, FloatArray]:
+    r"""The unit quaternion ``(η, ε)`` of the rotation error ``R_d Rᵀ``, with η >= 0.
+
+    ε is world-aligned: ``ε = sin(φ/2) k`` with (k, φ) the axis (in W) and angle of ``R_d Rᵀ``
+    (the same vector as ``R ε_O`` for the body-frame error ``Rᵀ R_d``). The sign is fixed by
+    η >= 0 (the shorter way round; φ in [0, π]). Computed from the antisymmetric part and the
+    trace (Shepperd's choice of the largest denominator would matter only near φ = π).
+
+    Returns
+    -------
+    eta : float
+    eps : ndarray, shape (3,)
+    """
+    Re = np.asarray(R_d, dtype=float) @ np.asarray(R, dtype=float).T
+    tr = float(np.trace(Re))
+    eta = 0.5 * np.sqrt(max(1.0 + tr, 0.0))
+    if eta > 1e-3:
+        eps = np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]]) / (
+            4.0 * eta
+        )
+        return float(eta), eps
+    # Near φ = π: the largest diagonal entry gives a well-conditioned axis component.
+    i = int(np.argmax(np.diag(Re)))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    e = np.empty(3)
+    e[i] = 0.5 * np.sqrt(max(1.0 + Re[i, i] - Re[j, j] - Re[k, k], 0.0))
+    e[j] = (Re[j, i] + Re[i, j]) / (4.0 * e[i])
+    e[k] = (Re[k, i] + Re[i, k]) / (4.0 * e[i])
+    eta_signed = (Re[k, j] - Re[j, k]) / (4.0 * e[i])
+    if eta_signed < 0.0:
+        e, eta_signed = -e, -eta_signed
+    return float(eta_signed), e
+
+
+def pose_error_and_rate(
+    p_d: ArrayLike,
+    R_d: ArrayLike,
+    v_d: ArrayLike,
+    w_d: ArrayLike,
+    p: ArrayLike,
+    R: ArrayLike,
+    v: ArrayLike,
+    w: ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
+    r"""The 6-D pose error ``e = [p_d - p; 2 ε]`` and its exact time derivative.
+
+    ε is the vector part of the quaternion of ``R_d Rᵀ`` (:func:`quaternion_error`), doubled so
+    that ``2 ε ≈ φ k`` for small errors (the position and orientation loops then share λ).
+    All vectors world-aligned; ``(v_d, w_d)`` the desired, ``(v, w)`` the MEASURED linear and
+    angular velocities. With ``ε = R ε_O``, ε_O the vector part of ``Rᵀ R_d``, whose angular
+    velocity (left, in its own axes) is ``Rᵀ (w_d - w)``, so that
+    ``ε̇_O = ½ (η I - S(ε_O)) Rᵀ (w_d - w)``::
+
+        d/dt (2 ε) = 2 w × ε + (η I - S(ε)) (w_d - w)
+
+    (docs/deviations.md (p)).
+
+    Returns
+    -------
+    (ndarray, ndarray), shapes (6,), (6,)
+    """
+    eta, eps = quaternion_error(R_d, R)
+    wv = np.asarray(w, dtype=float)
+    dw = np.asarray(w_d, dtype=float) - wv
+    e = np.concatenate([np.asarray(p_d, dtype=float) - np.asarray(p, dtype=float), 2.0 * eps])
+    de = np.concatenate(
+        [
+            np.asarray(v_d, dtype=float) - np.asarray(v, dtype=float),
+            2.0 * np.cross(wv, eps) + eta * dw - np.cross(eps, dw),
+        ]
+    )
+    return e, de
+
+
+def _pose_parts(X: ArrayLike, name: str) -> tuple[FloatArray, FloatArray]:
+    Xv = np.asarray(X, dtype=float)
+    if Xv.shape != (12,):
+        raise DimensionError(
+            f"{name} must have shape (12,) = (x, y, z, R row by row) for the 6-DoF task, "
+            f"got {Xv.shape}"
+        )
+    return Xv[:3], Xv[3:].reshape(3, 3)
+
+
+def object_required_velocity_6d(
+    X_d: ArrayLike, V_d: ArrayLike, A_d: ArrayLike, X_o: ArrayLike, V_o: ArrayLike, lam: float
+) -> tuple[FloatArray, FloatArray]:
+    r"""Required object velocity and its exact derivative for the 6-DoF task (DESIGN §10).
+
+    ``V_o_r = V_d + λ e`` and ``dV_o_r = A_d + λ ė`` with e and ė of
+    :func:`pose_error_and_rate` (position error and twice the vector part of the quaternion
+    error ``R_d R_WOᵀ``); ė along the MEASURED V_o, so no acceleration is measured.
+
+    Parameters
+    ----------
+    X_d, X_o : array_like, shape (12,)
+        Desired and measured pose ``(x, y, z, R row by row)``.
+    V_d, A_d, V_o : array_like, shape (6,)
+        World-aligned ``[v; ω]`` (desired, measured) and the desired ``[a; dω/dt]``.
+    lam : float
+        λ, 1/s, on both the position and the orientation error.
+
+    Returns
+    -------
+    (ndarray, ndarray), shapes (6,), (6,)
+    """
+    p_d, R_d = _pose_parts(X_d, "X_d")
+    p, R = _pose_parts(X_o, "X_o")
+    Vd = np.asarray(V_d, dtype=float)
+    Vo = np.asarray(V_o, dtype=float)
+    if Vd.shape != (6,) or Vo.shape != (6,):
+        raise DimensionError(f"V_d and V_o must have shape (6,), got {Vd.shape}, {Vo.shape}")
+    e, de = pose_error_and_rate(p_d, R_d, Vd[:3], Vd[3:], p, R, Vo[:3], Vo[3:])
+    return Vd + lam * e, np.asarray(A_d, dtype=float) + lam * de
+
+
+def object_body_motion_6d(
+    X_o: ArrayLike,
+    V_o: ArrayLike,
+    V_o_r: ArrayLike,
+    dV_o_r: ArrayLike,
+    gravity: float = GRAVITY,
+) -> ObjectMotion:
+    r"""Body-frame quantities of the object for the 6-DoF task: a full 6-D VDC body.
+
+    With R = R_WO and ω_O = Rᵀ ω (measured): ``V_O = blockdiag(Rᵀ, Rᵀ) V_o``, the same for
+    V_O_r, and ``dV_O_r = blockdiag(Rᵀ, Rᵀ) dV_o_r - [ω_O × (Rᵀ v_r); ω_O × (Rᵀ ω_r)]`` (the
+    derivative of body components along the measured rotation, ``d/dt Rᵀ = -S(ω_O) Rᵀ``);
+    ``g_O = Rᵀ (0, 0, g)``.
+    """
+    _, R = _pose_parts(X_o, "X_o")
+    V = np.asarray(V_o, dtype=float)
+    Vr = np.asarray(V_o_r, dtype=float)
+    dVr = np.asarray(dV_o_r, dtype=float)
+    Rt = R.T
+    omega = Rt @ V[3:]
+    v_r_O, w_r_O = Rt @ Vr[:3], Rt @ Vr[3:]
+    V_O = np.concatenate([Rt @ V[:3], omega])
+    V_O_r = np.concatenate([v_r_O, w_r_O])
+    dV_O_r = np.concatenate(
+        [Rt @ dVr[:3] - np.cross(omega, v_r_O), Rt @ dVr[3:] - np.cross(omega, w_r_O)]
+    )
+    return ObjectMotion(R, V_O, V_O_r, dV_O_r, omega, gravity * R[2, :])
+
+
+def object_world_wrench(R_WO: ArrayLike, F_O: ArrayLike) -> FloatArray:
+    """A 6-D wrench in O (about its origin, the mass centre) world-aligned: ``[R f; R m]``."""
+    R = np.asarray(R_WO, dtype=float)
+    F = np.asarray(F_O, dtype=float)
+    return np.concatenate([R @ F[:3], R @ F[3:]])
+
+
 # --------------------------------------------------------------------------------------------
 # robot
 # --------------------------------------------------------------------------------------------
@@ -205,12 +364,37 @@ def required_reduced_motion(
     dV_g_r: ArrayLike,
     max_condition: float = 1e8,
     time: float | None = None,
+    zeta_null: ArrayLike | None = None,
+    dzeta_null: ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """``ζ_r = J_i⁻¹ V_g_r`` and ``dζ_r = J_i⁻¹ (dV_g_r - dJ_i ζ_r)`` (DESIGN §5.4).
+    r"""Required reduced velocity ζ_r with ``J_i ζ_r = V_g_r`` and its EXACT time derivative.
 
-    A square J_i is inverted; a wide one (a redundant robot) uses the Moore-Penrose inverse, in
-    which case dζ_r is the minimum-norm solution rather than the exact derivative of ζ_r (the
-    null-space part of ``d/dt J_i⁺`` is dropped; see docs/deviations.md).
+    Square J_i (DESIGN §5.4): ``ζ_r = J_i⁻¹ V_g_r``, ``dζ_r = J_i⁻¹ (dV_g_r - dJ_i ζ_r)``.
+
+    Wide J_i (a redundant robot, DESIGN §10; docs/deviations.md (p)): the Moore-Penrose inverse
+    ``J⁺ = Jᵀ (J Jᵀ)⁻¹`` (full row rank) plus a null-space velocity,
+    ``ζ_r = J⁺ V_g_r + N ζ_n`` with ``N = I - J⁺ J``, and
+
+        dζ_r = d(J⁺) (V_g_r - J ζ_n) + J⁺ (dV_g_r - dJ ζ_n) + N dζ_n,
+        d(J⁺) y = -J⁺ dJ J⁺ y + N dJᵀ (J Jᵀ)⁻¹ y,
+
+    the derivative of ζ_r along the motion that dJ_i and dζ_n are taken along (the measured
+    one). It satisfies ``J dζ_r + dJ ζ_r = dV_g_r``, so the forward recursion's required body
+    accelerations are the derivatives of the required body velocities (DESIGN §2, condition 2).
+
+    Parameters
+    ----------
+    J_i, dJ_i : array_like, shape (k, m)
+        Task Jacobian and its time derivative.
+    V_g_r, dV_g_r : array_like, shape (k,)
+        Required grasp velocity and its derivative.
+    max_condition : float
+        Largest accepted condition number of J_i.
+    time : float, optional
+        For the error message.
+    zeta_null, dzeta_null : array_like, shape (m,), optional
+        Null-space velocity ζ_n (projected by N) and its time derivative; ignored for a square
+        J_i (default 0: the minimum-norm ζ_r).
 
     Raises
     ------
@@ -232,20 +416,79 @@ def required_reduced_motion(
             cond = np.inf
         else:
             cond = float(np.linalg.norm(J, 1) * np.linalg.norm(Jinv, 1))
-    else:
-        U, sv, Vt = np.linalg.svd(J, full_matrices=False)
-        cond = float(sv[0] / sv[-1]) if sv[-1] > 0.0 else np.inf
-        if np.isfinite(cond):
-            Jinv = (Vt.T / sv) @ U.T
+        _check_condition(cond, max_condition, time)
+        zeta_r = Jinv @ np.asarray(V_g_r, dtype=float)
+        dzeta_r = Jinv @ (np.asarray(dV_g_r, dtype=float) - np.asarray(dJ_i, dtype=float) @ zeta_r)
+        return zeta_r, dzeta_r
+    U, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0.0 else np.inf
+    _check_condition(cond, max_condition, time)
+    dJ = np.asarray(dJ_i, dtype=float)
+    V = np.asarray(V_g_r, dtype=float)
+    dV = np.asarray(dV_g_r, dtype=float)
+    zn = np.zeros(m) if zeta_null is None else np.asarray(zeta_null, dtype=float)
+    dzn = np.zeros(m) if dzeta_null is None else np.asarray(dzeta_null, dtype=float)
+    Jp = (Vt.T / sv) @ U.T  # J⁺
+    A_inv = (U / sv**2) @ U.T  # (J Jᵀ)⁻¹
+
+    def null(x: FloatArray) -> FloatArray:
+        return np.asarray(x - Jp @ (J @ x))
+
+    def dJp(y: FloatArray) -> FloatArray:
+        return np.asarray(-Jp @ (dJ @ (Jp @ y)) + null(dJ.T @ (A_inv @ y)))
+
+    zeta_r = Jp @ V + null(zn)
+    dzeta_r = dJp(V - J @ zn) + Jp @ (dV - dJ @ zn) + null(dzn)
+    return zeta_r, dzeta_r
+
+
+def _check_condition(cond: float, max_condition: float, time: float | None) -> None:
     if not cond <= max_condition:
         raise SingularityError(
             f"task Jacobian is ill-conditioned: condition number {cond:.3g} > max_condition "
             f"{max_condition:.3g} (for the reference robot: cos q2 near 0)",
             time=time,
         )
-    zeta_r = Jinv @ np.asarray(V_g_r, dtype=float)
-    dzeta_r = Jinv @ (np.asarray(dV_g_r, dtype=float) - np.asarray(dJ_i, dtype=float) @ zeta_r)
-    return zeta_r, dzeta_r
+
+
+def null_space_projector(J_i: ArrayLike) -> FloatArray:
+    """``I - J⁺ J`` (orthogonal projector onto the null space of J_i; zero for a square J_i)."""
+    J = np.asarray(J_i, dtype=float)
+    return np.asarray(np.eye(J.shape[1]) - np.linalg.pinv(J) @ J)
+
+
+def posture_velocity(
+    robot: MobileManipulator,
+    q: ArrayLike,
+    zeta: ArrayLike,
+    posture: ArrayLike,
+    gain: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Null-space velocity toward an arm posture and its time derivative along the motion.
+
+    ``ζ_n = (0, 0, K_n (q_posture - q_arm))`` in the reduced coordinates (v, ω, q̇_arm): the
+    gradient of ``½ K_n |q_posture - q_arm|²``, projected by ``I - J⁺J`` in
+    :func:`required_reduced_motion`; its derivative with the measured joint rates is
+    ``dζ_n = (0, 0, -K_n q̇_arm)`` (the posture is constant).
+
+    Returns
+    -------
+    (ndarray, ndarray), shapes (2 + n,), (2 + n,)
+    """
+    qv = np.asarray(q, dtype=float)
+    zv = np.asarray(zeta, dtype=float)
+    post = np.asarray(posture, dtype=float)
+    n = robot.n_joints
+    if post.shape != (n,):
+        raise DimensionError(
+            f"posture for robot {robot.name!r} must have shape ({n},) (one value per arm "
+            f"joint), got {post.shape}"
+        )
+    zn = np.zeros(n + 2)
+    dzn = np.zeros(n + 2)
+    zn[2:] = gain * (post - qv[3:])
+    dzn[2:] = -gain * zv[2:]
+    return zn, dzn
 
 
 def body_gravity(R_W: ArrayLike, gravity: float = GRAVITY) -> FloatArray:

@@ -28,12 +28,21 @@ Table keys
 ----------
 ``paper``, ``fixed``, ``oracle``: ``period`` (s, 1e-3), ``lam`` (λ of eq. 9, 180), ``Gamma``
 (the diagonal of Γ_i: a number, k values for every robot, or N lists of k; default the paper's
-(200, 200, 200, 200)), ``max_condition`` (largest accepted condition number of a task Jacobian,
-1e8), ``gravity`` (9.81), ``feedback_sign`` (+1; -1 is the paper's printed, destabilising
-``- Γ s`` of eq. 23, kept to demonstrate the sign error), ``internal_force_gain`` (0: off; κ_f in
-(0, 1] adds an integral feedback of the measured grasp wrenches' internal part, not in the
-paper: :class:`~comanip.control.vdc.VDCSettings`). ``fixed`` ignores ρ (no
-adaptation); ``oracle`` ignores θ̂(0) and ρ.
+(200, 200, 200, 200), which stands for (200, 200, 200, 20, 20, 20) in the 6-DoF task: see
+:data:`~comanip.config.controllers.GAMMA_6DOF`), ``max_condition`` (largest accepted condition
+number of a task Jacobian, 1e8), ``gravity`` (9.81), ``feedback_sign`` (+1; -1 is the paper's
+printed, destabilising ``- Γ s`` of eq. 23, kept to demonstrate the sign error),
+``internal_force_gain`` (0: off; κ_f in (0, 1] adds an integral feedback of the measured grasp
+wrenches' internal part, not in the paper: :class:`~comanip.control.vdc.VDCSettings`).
+``fixed`` ignores ρ (no adaptation); ``oracle`` ignores θ̂(0) and ρ.
+
+Redundant robots (more velocity coordinates than the task), every VDC controller: ``posture``
+(the arm posture of the null-space velocity: a number, one value per arm joint for every robot,
+or N such lists; default the start configuration's arm joints), ``posture_gain`` (K_n, 1/s,
+default 1: a time constant of 1 s, far slower than the task's λ = 180 1/s, so the self-motion
+does not compete with tracking), ``null_damping`` (c of ``c (I - J⁺J)(ζ_r - ζ)``, default 20: of
+the order of the joint damping of ``zhu``, it damps the self-motion that Γ s_i cannot see).
+They have no effect on a robot whose task Jacobian is square (the reference robot).
 
 ``zhu``: ``period``, ``lam``, ``max_condition``, ``gravity`` as above; ``K_object`` (a number or
 6 values: the diagonal of K_o on the object's body-frame velocity error, default 200),
@@ -65,6 +74,8 @@ from pydantic import ValidationError
 
 from comanip.config.controllers import (
     CONTROLLER_OPTION_MODELS,
+    GAMMA_4DOF,
+    GAMMA_6DOF,
     ControllerOptions,
     PDOptions,
     VDCOptions,
@@ -156,7 +167,13 @@ CONTROLLER_DESCRIPTIONS: dict[str, str] = {
 
 
 def _merged(name: str, options: Mapping[str, Any]) -> dict[str, Any]:
-    allowed = {**CONTROLLER_OPTIONS[name], **ESTIMATE_OPTIONS, **dict.fromkeys(EXTRA_OPTIONS)}
+    optional = dict.fromkeys(k for k in CONTROLLER_OPTION_MODELS[name].model_fields if k != "name")
+    allowed = {
+        **optional,  # the options whose default is None (not in the table)
+        **CONTROLLER_OPTIONS[name],
+        **ESTIMATE_OPTIONS,
+        **dict.fromkeys(EXTRA_OPTIONS),
+    }
     unknown = sorted(set(options) - set(allowed))
     if unknown:
         raise ConfigError(
@@ -231,6 +248,21 @@ def _vector(value: Any, key: str, size: int) -> FloatArray:
     )
 
 
+def _gamma(value: Any, k: int) -> Any:
+    """Γ_i's diagonal(s): the options' value, where the default (the paper's 4-DoF value)
+    stands for :data:`~comanip.config.controllers.GAMMA_6DOF` in the 6-DoF task."""
+    if k == 6 and _plain(value) == list(GAMMA_4DOF):
+        return list(GAMMA_6DOF)
+    return value
+
+
+def _posture(value: Any, robots: Sequence[MobileManipulator]) -> tuple[FloatArray, ...] | None:
+    """The null-space posture per robot (None: the controller takes the start configuration)."""
+    if value is None:
+        return None
+    return _per_robot(value, "posture", [r.n_joints for r in robots])
+
+
 def _optional(value: Any, key: str, shape: tuple[int, ...]) -> FloatArray | None:
     """An optional array of a fixed shape (load weights: N; internal wrenches: N × k)."""
     if value is None:
@@ -303,7 +335,7 @@ def _vdc_settings(
     return VDCSettings(
         period=_number(opts, "period", name),
         lam=typed.lam,
-        Gamma=_per_robot(typed.Gamma, "Gamma", [k] * N),
+        Gamma=_per_robot(_gamma(typed.Gamma, k), "Gamma", [k] * N),
         object_estimate=obj,
         body_estimates=bodies,
         load_weights=_optional(typed.load_weights, "load_weights", (N,)),
@@ -313,6 +345,9 @@ def _vdc_settings(
         gravity=typed.gravity,
         feedback_sign=typed.feedback_sign,
         internal_force_gain=typed.internal_force_gain,
+        posture=_posture(typed.posture, robots),
+        posture_gain=typed.posture_gain,
+        null_damping=typed.null_damping,
     )
 
 
@@ -383,6 +418,9 @@ def _zhu(
         adapt=True,
         max_condition=typed.max_condition,
         gravity=typed.gravity,
+        posture=_posture(typed.posture, robots),
+        posture_gain=typed.posture_gain,
+        null_damping=typed.null_damping,
     )
     return ZhuVDC(robots, payload, trajectory, settings)
 

@@ -63,16 +63,31 @@ from comanip.control._batch import (
 from comanip.control.base import BodyEstimate, ControllerDiagnostics, MeasurementContract
 from comanip.control.reconfig import GraspActivity, active_internal_part, active_load_share
 from comanip.control.recursion import (
+    actuator_torques,
     backward_recursion,
     body_gravity,
     cut_power_flows,
     generalized_forces,
+    object_body_motion_6d,
     object_required_velocity,
+    object_required_velocity_6d,
+    object_world_wrench,
+    pose_error_and_rate,
+    posture_velocity,
+    required_reduced_motion,
+    task_jacobian_and_rate,
     tip_wrench,
+    vdc_recursion,
 )
 from comanip.errors import ConfigError, DimensionError, SingularityError
-from comanip.payload import Payload, internal_part
-from comanip.rigid_body import regressor
+from comanip.payload import (
+    Payload,
+    grasp_map_blocks,
+    grasp_poses,
+    grasp_velocity_drift,
+    internal_part,
+)
+from comanip.rigid_body import N_PARAMETERS, regressor
 from comanip.robots.description import MobileManipulator
 from comanip.robots.kinematics import chain_motion
 from comanip.signals import Command, Measurement
@@ -105,6 +120,55 @@ def _nonneg_vectors(
         arr.setflags(write=False)
         out.append(arr)
     return tuple(out)
+
+
+def _gain_blocks(values: Sequence[ArrayLike], name: str) -> tuple[FloatArray, ...]:
+    """Per robot a diagonal (1-D, >= 0) or a full square gain (symmetric positive semidefinite)."""
+    out = []
+    for i, g in enumerate(values):
+        arr = np.array(g, dtype=float)
+        if arr.ndim == 1:
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+                raise ConfigError(f"{name}[{i}] must be finite and >= 0, got {arr.tolist()}")
+            arr.setflags(write=False)
+            out.append(arr)
+            continue
+        if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+            raise DimensionError(
+                f"{name}[{i}] must be a diagonal (k,) or a square (k, k) matrix, got {arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)) or float(np.max(np.abs(arr - arr.T))) > 1e-12 * max(
+            1.0, float(np.max(np.abs(arr)))
+        ):
+            raise ConfigError(f"{name}[{i}] must be finite and symmetric, got {arr.tolist()}")
+        if float(np.min(np.linalg.eigvalsh(arr))) < -1e-12 * max(1.0, float(np.max(np.abs(arr)))):
+            raise ConfigError(f"{name}[{i}] must be positive semidefinite, got {arr.tolist()}")
+        arr.setflags(write=False)
+        out.append(arr)
+    return tuple(out)
+
+
+def _redundancy_options(
+    settings: VDCSettings | ZhuSettings,
+) -> None:
+    """Check and freeze the posture, posture_gain and null_damping of a settings object."""
+    for key in ("posture_gain", "null_damping"):
+        value = float(getattr(settings, key))
+        if not (np.isfinite(value) and value >= 0.0):
+            raise ConfigError(f"{key} must be >= 0 and finite, got {getattr(settings, key)}")
+        object.__setattr__(settings, key, value)
+    if settings.posture is not None:
+        postures = []
+        for i, p in enumerate(settings.posture):
+            arr = np.array(p, dtype=float)
+            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise ConfigError(
+                    f"posture[{i}] must be a finite vector (one value per arm joint), got "
+                    f"{arr.tolist()}"
+                )
+            arr.setflags(write=False)
+            postures.append(arr)
+        object.__setattr__(settings, "posture", tuple(postures))
 
 
 def _optional_array(value: ArrayLike | None, name: str) -> FloatArray | None:
@@ -146,7 +210,8 @@ class VDCSettings:
         λ of eq. 9, 1/s (paper: 180).
     Gamma : tuple of array_like
         Per robot, the diagonal of Γ_i, shape (k,) (paper: (200, 200, 200, 200); N/(m/s) on the
-        force rows and N·m/(rad/s) on the yaw row).
+        force rows and N·m/(rad/s) on the yaw row); for the 6-DoF task also a full symmetric
+        positive semidefinite 6×6 Γ_i.
     object_estimate : BodyEstimate
         θ̂_o(0), bounds and ρ of the object.
     body_estimates : tuple of tuple of BodyEstimate
@@ -172,6 +237,18 @@ class VDCSettings:
         with P_int the projection on the active grasps' internal wrenches: an integral action that
         drives the internal part of the measured wrenches to that of f_d without touching the
         object's net wrench. Needs ``Measurement.grasp_wrenches``; without them it does nothing.
+    posture : tuple of array_like, optional
+        Redundant robots only (more velocity coordinates than the task): per robot the arm
+        posture q_posture (one value per joint) that the null-space velocity
+        ``ζ_n = (I - J⁺J) (0, 0, K_n (q_posture - q_arm))`` moves toward (default: the arm
+        joints measured at ``reset``). Ignored for a robot whose J_i is square.
+    posture_gain : float
+        K_n of the null-space posture velocity, 1/s (default 1; 0: minimum-norm ζ_r).
+    null_damping : float
+        Redundant robots only: a damping ``u += c (I - J⁺J)(ζ_r - ζ)`` on the self-motion, in
+        the reduced coordinates' generalized-force units (default 20; 0: off). The grasp-level
+        Γ s_i does not see the self-motion, so without it the null-space velocity error of the
+        paper's scheme is only bounded (it adds ``-c |(I - J⁺J) Δζ|²`` to the Lyapunov rate).
     """
 
     period: float = 1e-3
@@ -186,6 +263,9 @@ class VDCSettings:
     gravity: float = GRAVITY
     feedback_sign: float = 1.0
     internal_force_gain: float = 0.0
+    posture: tuple[FloatArray, ...] | None = None
+    posture_gain: float = 1.0
+    null_damping: float = 20.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "period", _positive(self.period, "period"))
@@ -205,7 +285,8 @@ class VDCSettings:
         if not (np.isfinite(lam) and lam >= 0.0):
             raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
         object.__setattr__(self, "lam", lam)
-        object.__setattr__(self, "Gamma", _nonneg_vectors(self.Gamma, "Gamma"))
+        object.__setattr__(self, "Gamma", _gain_blocks(self.Gamma, "Gamma"))
+        _redundancy_options(self)
         object.__setattr__(
             self, "body_estimates", _check_estimates(self.object_estimate, self.body_estimates)
         )
@@ -233,6 +314,8 @@ class ZhuSettings:
     joint_damping : tuple of array_like
         Per robot, shape (2 + n,): k of ``u += k (ζ_r - ζ)`` for (v, ω, q̇_1..n), in N/(m/s),
         N·m/(rad/s) and the joints' units.
+    posture, posture_gain, null_damping
+        As in :class:`VDCSettings` (redundant robots only).
     """
 
     period: float = 1e-3
@@ -247,9 +330,13 @@ class ZhuSettings:
     adapt: bool = True
     max_condition: float = 1e8
     gravity: float = GRAVITY
+    posture: tuple[FloatArray, ...] | None = None
+    posture_gain: float = 1.0
+    null_damping: float = 20.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "period", _positive(self.period, "period"))
+        _redundancy_options(self)
         lam = float(self.lam)
         if not (np.isfinite(lam) and lam >= 0.0):
             raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
@@ -387,16 +474,14 @@ class _VDCBase(MeasurementContract, GraspActivity):
         K_object: FloatArray | None,
         K_bodies: tuple[FloatArray, ...] | None,
         joint_damping: tuple[FloatArray, ...] | None,
+        posture: tuple[FloatArray, ...] | None = None,
+        posture_gain: float = 1.0,
+        null_damping: float = 20.0,
     ) -> None:
         self.robots: tuple[MobileManipulator, ...] = tuple(robots)
         self.payload = payload
         self.trajectory = trajectory
         N = len(self.robots)
-        if payload.task_dim != 4:
-            raise ConfigError(
-                f"payload.task_dim = {payload.task_dim}: the VDC controllers implement the 4-DoF "
-                "task (x, y, z, yaw) only"
-            )
         if payload.n_grasps != N or N == 0:
             raise ConfigError(
                 f"robots: {N} given but the payload has {payload.n_grasps} grasps; one robot per "
@@ -460,7 +545,17 @@ class _VDCBase(MeasurementContract, GraspActivity):
 
         # Feedback of the two variants, checked against the robots once.
         self._Gamma: FloatArray | None = None
-        if Gamma is not None:
+        self._Gamma6: FloatArray | None = None  # (N, 6, 6): the 6-DoF task's full Γ_i
+        if Gamma is not None and k == 6:
+            if len(Gamma) != N or any(g.shape not in ((6,), (6, 6)) for g in Gamma):
+                raise ConfigError(
+                    f"Gamma must hold one (6,) diagonal or (6, 6) matrix per robot ({N}), got "
+                    f"shapes {[g.shape for g in Gamma]}"
+                )
+            self._Gamma6 = feedback_sign * np.array(
+                [np.diag(g) if g.ndim == 1 else g for g in Gamma]
+            )
+        elif Gamma is not None:
             if len(Gamma) != N or any(g.shape != (k,) for g in Gamma):
                 raise ConfigError(
                     f"Gamma must hold one ({k},) diagonal per robot ({N}), got shapes "
@@ -497,6 +592,24 @@ class _VDCBase(MeasurementContract, GraspActivity):
                         f"joint_damping[{i}] must have shape ({robot.n_dof},), got {kd.shape}"
                     )
         self._joint_damping = joint_damping
+        # Redundancy resolution (recursion.required_reduced_motion): robots with more velocity
+        # coordinates than the task get a null-space velocity toward a posture.
+        self._redundant = np.array([robot.n_dof > k for robot in self.robots])
+        if posture is not None:
+            if len(posture) != N:
+                raise ConfigError(
+                    f"posture must hold one entry per robot ({N}), got {len(posture)}"
+                )
+            for i, (p, robot) in enumerate(zip(posture, self.robots, strict=True)):
+                if p.shape != (robot.n_joints,):
+                    raise ConfigError(
+                        f"posture[{i}] must have shape ({robot.n_joints},) (one value per arm "
+                        f"joint of {robot.name!r}), got {p.shape}"
+                    )
+        self._posture_given = posture
+        self._posture: tuple[FloatArray, ...] | None = posture
+        self.posture_gain = float(posture_gain)
+        self.null_damping = float(null_damping)
 
         # Robots with the same number of joints are stacked into one ChainBatch.
         by_n: dict[int, list[int]] = {}
@@ -566,11 +679,11 @@ class _VDCBase(MeasurementContract, GraspActivity):
                     f"measurement of robot {i} ({robot.name!r}): q must have shape ({robot.nq},) "
                     f"and zeta ({robot.n_dof},), got {np.shape(m.q[i])} and {np.shape(m.zeta[i])}"
                 )
-        k = self._k
-        if np.shape(m.X_o) != (k,) or np.shape(m.V_o) != (k,):
+        k, n_pose = self._k, self.payload.pose_size
+        if np.shape(m.X_o) != (n_pose,) or np.shape(m.V_o) != (k,):
             raise DimensionError(
-                f"measurement X_o and V_o must have shape ({k},), got {np.shape(m.X_o)} and "
-                f"{np.shape(m.V_o)}"
+                f"measurement X_o and V_o must have shape ({n_pose},) and ({k},), got "
+                f"{np.shape(m.X_o)} and {np.shape(m.V_o)}"
             )
 
     def reset(self, measurement: Measurement) -> None:
@@ -595,6 +708,9 @@ class _VDCBase(MeasurementContract, GraspActivity):
         self._last = None
         self._prev_zeta = None
         self._prev_t = None
+        self._posture = self._posture_given
+        if self._posture is None:  # default: the start configuration's arm joints
+            self._posture = tuple(np.array(q[3:], dtype=float) for q in measurement.q)
 
     def step(self, t: float, measurement: Measurement) -> Command:
         """Torques for time t (module docstring, steps 1-6).
@@ -613,6 +729,10 @@ class _VDCBase(MeasurementContract, GraspActivity):
             self._theta_hat = projected_step(
                 theta_prev.ravel(), s_prev.ravel(), self._rho, self._bounds, dt
             ).reshape(theta_prev.shape)
+        if self._posture is None:  # stepped without reset: the first measurement's arm joints
+            self._posture = tuple(np.array(q[3:], dtype=float) for q in m.q)
+        if self._k == 6:
+            return self._step_sixdof(t, m)
         N, k, grav = self._N, self._k, self.gravity
         X_o = np.asarray(m.X_o, dtype=float)
         V_o = np.asarray(m.V_o, dtype=float)
@@ -656,15 +776,25 @@ class _VDCBase(MeasurementContract, GraspActivity):
             has_free = free is not None and bool(free.any())
             batch.kinematics(q_g, z_g, positions=has_free)
             J_i = batch.task_jacobian()
-            Jinv = self._invert(J_i, t, None if nominal else self._commanded[grp.idx])
+            check = None if nominal else self._commanded[grp.idx]
+            redundant = J_i.shape[2] > k
+            if not redundant:
+                Jinv = self._invert(J_i, t, check)
             if has_free:
                 assert free is not None
                 self._grasp_feedback(batch, J_i, z_g, free, grp.idx, X_o, V_o, r, W, V_g_r, dV_g_r)
             s[sel] = V_g_r[sel] - np.einsum("gij,gj->gi", J_i, z_g)
-            zeta_r = np.einsum("gij,gj->gi", Jinv, V_g_r[sel])
-            V_r = np.einsum("gkij,gj->gki", batch.J, zeta_r)
-            D = batch.drift(V_r)
-            dzeta_r = np.einsum("gij,gj->gi", Jinv, dV_g_r[sel] - batch.task_drift(V_r, D))
+            if redundant:  # exact derivative and null-space posture (_redundant_motion)
+                zeta_r, dzeta_r = self._redundant_motion(
+                    grp.idx, q_g, z_g, V_g_r[sel], dV_g_r[sel], t, check
+                )
+                V_r = np.einsum("gkij,gj->gki", batch.J, zeta_r)
+                D = batch.drift(V_r)
+            else:
+                zeta_r = np.einsum("gij,gj->gi", Jinv, V_g_r[sel])
+                V_r = np.einsum("gkij,gj->gki", batch.J, zeta_r)
+                D = batch.drift(V_r)
+                dzeta_r = np.einsum("gij,gj->gi", Jinv, dV_g_r[sel] - batch.task_drift(V_r, D))
             dV_r = np.einsum("gkij,gj->gki", batch.J, dzeta_r) + D
             nb = grp.nb
             grp.put(dV_all, dV_r[:, :nb])
@@ -719,6 +849,8 @@ class _VDCBase(MeasurementContract, GraspActivity):
             u = batch.generalized_forces(F_cut)
             if grp.damp is not None:
                 u += grp.damp * (zeta_r - z_g)
+            if J_i.shape[2] > k and self.null_damping > 0.0:
+                u += self._null_damping_forces(J_i, zeta_r - z_g)
             tau = batch.actuator_torques(u)
             if not nominal:  # a robot not commanded (released: its safe stop owns it) gets 0
                 tau[~self._commanded[grp.idx]] = 0.0
@@ -799,25 +931,19 @@ class _VDCBase(MeasurementContract, GraspActivity):
     def _invert(
         self, J_i: FloatArray, t: float, check: NDArray[np.bool_] | None = None
     ) -> FloatArray:
-        """J_i⁻¹ (J_i⁺ for a redundant robot) of a stack, with the conditioning check of
+        """J_i⁻¹ of a stack of square task Jacobians, with the conditioning check of
         :func:`comanip.control.recursion.required_reduced_motion` on the rows of ``check``
-        (default all; a robot the controller does not command is not checked)."""
-        _, k, nd = J_i.shape
-        if nd == k:
-            try:
-                Jinv = np.linalg.inv(J_i)
-            except np.linalg.LinAlgError:
-                # An exactly singular member: the pseudo-inverse keeps the others usable, and
-                # the check below refuses the singular one unless it is not commanded.
-                Jinv = np.linalg.pinv(J_i)
-                cond = np.linalg.cond(J_i)
-            else:
-                cond = np.abs(J_i).sum(axis=1).max(axis=1) * np.abs(Jinv).sum(axis=1).max(axis=1)
+        (default all; a robot the controller does not command is not checked). Redundant
+        robots go through :meth:`_redundant_motion` instead."""
+        try:
+            Jinv = np.linalg.inv(J_i)
+        except np.linalg.LinAlgError:
+            # An exactly singular member: the pseudo-inverse keeps the others usable, and
+            # the check below refuses the singular one unless it is not commanded.
+            Jinv = np.linalg.pinv(J_i)
+            cond = np.linalg.cond(J_i)
         else:
-            U, sv, Vt = np.linalg.svd(J_i, full_matrices=False)
-            with np.errstate(divide="ignore"):
-                cond = sv[:, 0] / sv[:, -1]
-                Jinv = np.einsum("gji,gj,gkj->gik", Vt, 1.0 / sv, U)
+            cond = np.abs(J_i).sum(axis=1).max(axis=1) * np.abs(Jinv).sum(axis=1).max(axis=1)
         bad = ~(cond <= self.max_condition)  # NaN (a failed inverse) fails too
         if check is not None:
             bad &= check
@@ -830,6 +956,247 @@ class _VDCBase(MeasurementContract, GraspActivity):
                 time=t,
             )
         return np.asarray(Jinv)
+
+    def _robot_required_motion(
+        self,
+        i: int,
+        q: FloatArray,
+        zeta: FloatArray,
+        J_i: FloatArray,
+        dJ_i: FloatArray,
+        V_g_r: FloatArray,
+        dV_g_r: FloatArray,
+        t: float,
+        checked: bool,
+    ) -> tuple[FloatArray, FloatArray]:
+        """ζ_r, dζ_r of robot i (:func:`~comanip.control.recursion.required_reduced_motion`),
+        with the null-space posture velocity for a redundant robot. A robot not ``checked`` (not
+        commanded: its torques are zero) whose J_i is ill-conditioned gets zeros."""
+        zn = dzn = None
+        if self._redundant[i]:
+            assert self._posture is not None
+            zn, dzn = posture_velocity(self.robots[i], q, zeta, self._posture[i], self.posture_gain)
+        try:
+            return required_reduced_motion(J_i, dJ_i, V_g_r, dV_g_r, self.max_condition, t, zn, dzn)
+        except SingularityError as exc:
+            if checked:
+                raise SingularityError(f"{exc} at t = {t:.6g}", time=t) from None
+            return np.zeros(self.robots[i].n_dof), np.zeros(self.robots[i].n_dof)
+
+    def _redundant_motion(
+        self,
+        idx: NDArray[np.intp],
+        q_g: FloatArray,
+        z_g: FloatArray,
+        V_g_r: FloatArray,
+        dV_g_r: FloatArray,
+        t: float,
+        check: NDArray[np.bool_] | None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """ζ_r and its exact derivative for a group of redundant robots of the 4-DoF task, robot
+        by robot through the readable recursion (J_i and its rate as matrices: the exact
+        derivative of J_i⁺ needs dJ_iᵀ, which the batched drift does not give)."""
+        zeta_r = np.empty_like(z_g)
+        dzeta_r = np.empty_like(z_g)
+        for j, i in enumerate(idx.tolist()):
+            motion = chain_motion(self.robots[i], q_g[j], z_g[j])
+            J_i, dJ_i = task_jacobian_and_rate(motion, self._k)
+            zeta_r[j], dzeta_r[j] = self._robot_required_motion(
+                i,
+                q_g[j],
+                z_g[j],
+                J_i,
+                dJ_i,
+                V_g_r[j],
+                dV_g_r[j],
+                t,
+                True if check is None else bool(check[j]),
+            )
+        return zeta_r, dzeta_r
+
+    def _null_damping_forces(self, J_i: FloatArray, dzeta: FloatArray) -> FloatArray:
+        """``c (I - J⁺J) Δζ`` for a stack (the self-motion damping of :class:`VDCSettings`)."""
+        nd = J_i.shape[-1]
+        P = np.eye(nd) - np.linalg.pinv(J_i) @ J_i
+        return np.asarray(self.null_damping * np.einsum("gij,gj->gi", P, dzeta))
+
+    def _step_sixdof(self, t: float, m: Measurement) -> Command:
+        r"""One step of the 6-DoF task (DESIGN §10; docs/sixdof_control.md), robot by robot
+        through the readable recursion (:func:`~comanip.control.recursion.vdc_recursion`).
+
+        1. ``V_o_r = V_d + λ [p_d - p; 2 ε]`` with ε the vector part of the quaternion error
+           ``R_d Rᵀ``, and its exact derivative along the measured V_o
+           (:func:`~comanip.control.recursion.object_required_velocity_6d`).
+        2. The object as a full 6-D VDC body in O: ``F*_O_r = Y_O θ̂_o [+ K_o (V_O_r - V_O)]``,
+           world-aligned ``F_o_r = [R f; R m]``.
+        3. ``f_d = W⁺ F_o_r [+ internal part of f_int]`` with the 6-D grasp map
+           (:func:`comanip.payload.grasp_map_blocks`) over the active grasps.
+        4. Per robot ``V_g_r = W_iᵀ V_o_r``, ``dV_g_r = W_iᵀ dV_o_r + (d/dt W_iᵀ) V_o_r``,
+           ``ζ_r``, ``dζ_r`` (exact, with the null-space posture velocity if redundant), then
+           the recursion loaded with ``f_d,i + Γ_i s_i`` (Γ_i 6×6).
+        5. Adaptation after the command, as in the 4-DoF step.
+        """
+        N, grav = self._N, self.gravity
+        X_o = np.asarray(m.X_o, dtype=float)
+        V_o = np.asarray(m.V_o, dtype=float)
+        X_d, V_d, A_d = self.trajectory.evaluate(t)
+        nominal = self._nominal
+        active = np.ones(N, dtype=bool) if nominal else self._active
+
+        # 1-2. object
+        V_o_r, dV_o_r = object_required_velocity_6d(X_d, V_d, A_d, X_o, V_o, self.lam)
+        obj = object_body_motion_6d(X_o, V_o, V_o_r, dV_o_r, grav)
+        B = self._offsets[-1]
+        Y_all = np.empty((B, 6, N_PARAMETERS))
+        e_all = np.empty((B, 6))
+        Y_all[0] = regressor(obj.dV_O_r, obj.V_O_r, obj.omega, obj.g_O)
+        e_all[0] = obj.V_O_r - obj.V_O
+        theta_used = self._theta_hat
+        F_O = Y_all[0] @ theta_used[0]
+        if self._K_diag is not None:
+            F_O = F_O + self._K_diag[0] * e_all[0]
+        F_o_r = object_world_wrench(obj.R_WO, F_O)
+
+        # 3. load distribution
+        W = grasp_map_blocks(self.payload, X_o)  # (N, 6, 6)
+        f_d = active_load_share(W, self._alpha, active, F_o_r)
+        if self.f_int is not None:
+            f_d += active_internal_part(W, active, self.f_int)
+        tip_load = f_d
+        if self._internal_force_gain > 0.0 and m.grasp_wrenches is not None:
+            f_meas = np.asarray(m.grasp_wrenches, dtype=float)
+            c = self._f_internal + self._internal_force_gain * (f_d - f_meas)
+            self._f_internal = active_internal_part(W, active, c)
+            tip_load = f_d + self._f_internal
+
+        # 4. grasps and robots
+        V_g_r = np.einsum("nji,j->ni", W, V_o_r)
+        dV_g_r = np.einsum("nji,j->ni", W, dV_o_r) + grasp_velocity_drift(
+            self.payload, X_o, V_o, V_o_r
+        )
+        object_side_error = np.einsum("nji,j->ni", W, V_o_r - V_o)
+        targets = grasp_poses(self.payload, X_o) if not nominal else None
+        s = np.empty((N, 6))
+        taus: list[FloatArray] = []
+        groups = []
+        for i, robot in enumerate(self.robots):
+            q = np.array(m.q[i], dtype=float)
+            z = np.array(m.zeta[i], dtype=float)
+            commanded = nominal or bool(self._commanded[i])
+            motion = chain_motion(robot, q, z)
+            J_i, dJ_i = task_jacobian_and_rate(motion, 6)
+            V_g = J_i @ z
+            if targets is not None and commanded and not self._active[i]:
+                # Open grasp, robot driven: position and orientation feedback on its own grasp
+                # at the measured object pose (as the 4-DoF step's _grasp_feedback).
+                v_t = W[i].T @ V_o
+                e, de = pose_error_and_rate(
+                    targets[i, :3],
+                    targets[i, 3:].reshape(3, 3),
+                    v_t[:3],
+                    v_t[3:],
+                    motion.poses.p_W[-1],
+                    motion.poses.R_W[-1],
+                    V_g[:3],
+                    V_g[3:],
+                )
+                V_g_r[i] += self.lam * e
+                dV_g_r[i] += self.lam * de
+            s[i] = V_g_r[i] - V_g
+            zeta_r, dzeta_r = self._robot_required_motion(
+                i, q, z, J_i, dJ_i, V_g_r[i], dV_g_r[i], t, commanded
+            )
+            tip = tip_load[i]
+            if self._Gamma6 is not None:
+                tip = tip + self._Gamma6[i] @ s[i]
+            rows = slice(self._offsets[i], self._offsets[i + 1])
+            K_b = None
+            if self._K_diag is not None:
+                K_b = np.array([np.diag(kd) for kd in self._K_diag[rows]])
+            rec = vdc_recursion(
+                robot,
+                q,
+                z,
+                zeta_r,
+                dzeta_r,
+                theta_used[rows],
+                tip,
+                K_bodies=K_b,
+                joint_damping=None if self._joint_damping is None else self._joint_damping[i],
+                gravity=grav,
+            )
+            u = rec.u
+            if self._redundant[i] and self.null_damping > 0.0:
+                u = u + self._null_damping_forces(J_i[None], (zeta_r - z)[None])[0]
+            tau = actuator_torques(robot, u) if commanded else np.zeros(robot.n_dof)
+            taus.append(tau)
+            assert rec.motion.V_r is not None
+            nb = robot.n_bodies
+            Y_all[rows] = rec.Y
+            e_all[rows] = rec.motion.V_r[:nb] - rec.motion.V[:nb]
+            groups.append(
+                _GroupStep(
+                    np.array([i], dtype=np.intp),
+                    q[None],
+                    z[None],
+                    zeta_r[None],
+                    dzeta_r[None],
+                    J_i[None],
+                    np.asarray(tip)[None],
+                    rec.F_cut[None],
+                    u[None],
+                )
+            )
+
+        # 5. adaptation after the command
+        if self.adapt:
+            s_theta = np.einsum("bij,bi->bj", Y_all, e_all)
+            if not nominal:
+                s_theta[self._frozen_rows] = 0.0
+            self._theta_hat = projected_step(
+                theta_used.ravel(), s_theta.ravel(), self._rho, self._bounds, self._period
+            ).reshape(theta_used.shape)
+            if self.adapt_time_step:
+                self._pending_update = (theta_used.copy(), s_theta.copy())
+        return self._finish_step(
+            t, m, theta_used, V_o_r, f_d, s, object_side_error, groups, nominal, taus
+        )
+
+    def _finish_step(
+        self,
+        t: float,
+        m: Measurement,
+        theta_used: FloatArray,
+        V_o_r: FloatArray,
+        f_d: FloatArray,
+        s: FloatArray,
+        object_side_error: FloatArray,
+        groups: list[_GroupStep],
+        nominal: bool,
+        taus: list[FloatArray],
+    ) -> Command:
+        """Record the step for the diagnostics (6-DoF step; the 4-DoF step has it inline)."""
+        zetas = tuple(np.array(z, dtype=float) for z in m.zeta)
+        dzeta_est = None
+        if self._prev_zeta is not None and self._prev_t is not None and t > self._prev_t:
+            h = t - self._prev_t
+            dzeta_est = tuple((z - zp) / h for z, zp in zip(zetas, self._prev_zeta, strict=True))
+        self._prev_zeta = zetas
+        self._prev_t = float(t)
+        wrenches = None if m.grasp_wrenches is None else np.array(m.grasp_wrenches, dtype=float)
+        self._last = _StepRecord(
+            t=float(t),
+            theta_hat=theta_used,
+            V_o_r=V_o_r,
+            f_d=f_d,
+            s=s,
+            object_side_error=object_side_error,
+            groups=tuple(groups),
+            dzeta_estimate=dzeta_est,
+            grasp_wrenches=wrenches,
+            grasp_active=None if nominal else self._active.copy(),
+        )
+        return Command(tuple(taus))
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
@@ -978,6 +1345,9 @@ class PaperVDC(_VDCBase):
             K_object=None,
             K_bodies=None,
             joint_damping=None,
+            posture=settings.posture,
+            posture_gain=settings.posture_gain,
+            null_damping=settings.null_damping,
         )
 
 
@@ -1018,4 +1388,7 @@ class ZhuVDC(_VDCBase):
             K_object=settings.K_object,
             K_bodies=settings.K_bodies,
             joint_damping=settings.joint_damping,
+            posture=settings.posture,
+            posture_gain=settings.posture_gain,
+            null_damping=settings.null_damping,
         )

@@ -27,6 +27,7 @@ from pydantic.dataclasses import dataclass
 
 from comanip.config.controllers import (
     CONTROLLER_OPTION_MODELS,
+    GAMMA_4DOF,
     RESERVED_CONTROLLER_KEYS,
     ControllerOptions,
     ControllerSpec,
@@ -949,6 +950,8 @@ def _check_controller(ctrl: ControllerOptions, n_robots: int, k: int) -> None:
             continue
         shape = _gain_lengths(value)
         where = f"controller.{key}"
+        if key == "Gamma" and k == 6 and value == GAMMA_4DOF:
+            continue  # the default stands for GAMMA_6DOF in the 6-DoF task
         if key in per_robot_task and shape not in ((), (k,), (n_robots, k)):
             raise refuse(
                 where,
@@ -963,6 +966,8 @@ def _check_controller(ctrl: ControllerOptions, n_robots: int, k: int) -> None:
             raise refuse(
                 where, f"expected {n_robots} lists of {k} values (one per robot), got {show(value)}"
             )
+        if key == "posture" and len(shape) == 2 and shape[0] != n_robots:
+            raise refuse(where, f"expected {n_robots} lists (one per robot), got {show(value)}")
         if key == "joint_damping" and len(shape) == 2 and shape[0] != n_robots:
             raise refuse(where, f"expected {n_robots} lists (one per robot), got {show(value)}")
 
