@@ -26,6 +26,7 @@ import pytest
 from comanip.control import make_controller
 from comanip.control.base import TruthEstimates
 from comanip.control.recursion import (
+    actuator_torques,
     backward_recursion,
     body_gravity,
     cut_power_flows,
@@ -39,7 +40,7 @@ from comanip.control.recursion import (
     tip_wrench,
     vdc_recursion,
 )
-from comanip.control.vdc import PaperVDC, VDCSettings
+from comanip.control.vdc import PaperVDC, VDCSettings, ZhuVDC
 from comanip.errors import ConfigError
 from comanip.payload import Grasp, Payload
 from comanip.rigid_body import RigidBodyInertia, regressor
@@ -775,3 +776,77 @@ def test_settings_validate_6d_gains_and_postures() -> None:
         VDCSettings(Gamma=(G,), object_estimate=obj, body_estimates=bodies, posture_gain=-1.0)
     with pytest.raises(ConfigError, match=r"controller\.posture"):
         make_controller("paper", (robot,), payload, traj, {"posture": [0.0] * 5})
+
+
+@pytest.mark.parametrize("name", ["paper", "zhu"])
+def test_sixdof_step_equals_the_pure_recursion(name: str) -> None:
+    """Two robots (UR5-like, TIAGo-like) on a 6-D payload at random measurements: each robot's
+    torques are vdc_recursion's from the step's own ζ_r, dζ_r, θ̂ and tip load (plus the
+    self-motion damping), ζ_r solves J_i ζ_r = W_iᵀ V_o,r, the tip load is f_d + Γ s (paper) or
+    f_d (zhu), and W f_d equals the object's required wrench Y_O θ̂_o world-aligned."""
+    from comanip.config.controllers import GAMMA_6DOF
+    from comanip.payload import grasp_map_blocks, grasp_velocities
+    from comanip.spatial import axis_angle as rot
+
+    robots = (ur5_like("a"), tiago_like("b"))
+    payload = Payload(OBJECT, (GRASP, Grasp(np.array([0.2, 0.05, 0.0]), rot_z(np.pi))), 6)
+    rng = np.random.default_rng(44)
+    traj = Smooth6D(
+        np.concatenate([[1.0, 0.5, 0.9], np.eye(3).ravel()]), np.ones(3) * 0.1, Z_AXIS, 0.3, 2.0
+    )
+    c = make_controller(name, robots, payload, traj)
+    assert isinstance(c, PaperVDC | ZhuVDC)
+    c.start_tolerance = np.inf
+
+    def measurement(t: float) -> Measurement:
+        axis = rng.normal(size=3)
+        R = rot(axis / np.linalg.norm(axis), 0.2) @ rot_z(0.1)
+        return Measurement(
+            t,
+            tuple(random_q(r, rng) for r in robots),
+            tuple(rng.normal(scale=0.2, size=r.n_dof) for r in robots),
+            np.concatenate([np.array([1.0, 0.5, 0.9]) + rng.normal(scale=1e-3, size=3), R.ravel()]),
+            rng.normal(scale=0.2, size=6),
+        )
+
+    c.reset(measurement(0.0))
+    for k in range(3):
+        m = measurement(0.5 + k * 1e-3)
+        cmd = c.step(m.t, m)
+    diag = c.diagnostics()
+    V_g_r = grasp_velocities(payload, m.X_o, diag.V_o_r)
+    for i, robot in enumerate(robots):
+        d = c.step_details(i)
+        J = task_jacobian(robot, m.q[i], 6)
+        np.testing.assert_allclose(J @ d["zeta_r"], V_g_r[i], atol=1e-12)
+        extra = {}
+        if name == "paper":
+            G = np.diag(GAMMA_6DOF)
+            np.testing.assert_allclose(d["tip"], diag.f_d[i] + G @ diag.s[i], atol=1e-12)
+        else:
+            np.testing.assert_allclose(d["tip"], diag.f_d[i], atol=1e-12)
+            extra = {
+                "K_bodies": np.tile(np.eye(6) * 200.0, (robot.n_bodies, 1, 1)),
+                "joint_damping": np.full(robot.n_dof, 50.0),
+            }
+        ref = vdc_recursion(
+            robot, m.q[i], m.zeta[i], d["zeta_r"], d["dzeta_r"], d["theta_hat"], d["tip"], **extra
+        )
+        P = np.eye(robot.n_dof) - np.linalg.pinv(J) @ J
+        u = ref.u + 20.0 * P @ (d["zeta_r"] - m.zeta[i])
+        np.testing.assert_allclose(cmd.tau[i], actuator_torques(robot, u), rtol=1e-12, atol=1e-10)
+        assert diag.power_flows[i].shape == (robot.n_joints + 2, 2)
+    X_d, V_d, A_d = traj.evaluate(m.t)
+    V_o_r, dV_o_r = object_required_velocity_6d(X_d, V_d, A_d, m.X_o, m.V_o, 180.0)
+    np.testing.assert_allclose(diag.V_o_r, V_o_r, atol=1e-12)
+    obj = object_body_motion_6d(m.X_o, m.V_o, V_o_r, dV_o_r)
+    F_O = regressor(obj.dV_O_r, obj.V_O_r, obj.omega, obj.g_O) @ diag.theta_hat_object
+    if name == "zhu":
+        F_O = F_O + 200.0 * (obj.V_O_r - obj.V_O)
+    R = obj.R_WO
+    W = grasp_map_blocks(payload, m.X_o)
+    np.testing.assert_allclose(
+        np.einsum("nij,nj->i", W, diag.f_d),
+        np.concatenate([R @ F_O[:3], R @ F_O[3:]]),
+        atol=1e-9,
+    )
