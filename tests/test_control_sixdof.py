@@ -850,3 +850,20 @@ def test_sixdof_step_equals_the_pure_recursion(name: str) -> None:
         np.concatenate([R @ F_O[:3], R @ F_O[3:]]),
         atol=1e-9,
     )
+
+
+def test_reset_refuses_a_start_whose_grasp_orientation_does_not_fit() -> None:
+    """check_start compares the grasp frame's orientation too in the 6-DoF task."""
+    from dataclasses import replace
+
+    robot = ROBOTS["ur5"]
+    plant = WeldedPlant(robot)
+    m = plant.measure(0.0, np.concatenate([start_configuration(robot), np.zeros(8)]))
+    payload = Payload(OBJECT, (GRASP,), task_dim=6)
+    c = make_controller("paper", (robot,), payload, Smooth6D(m.X_o, np.zeros(3), Z_AXIS, 0, 1))
+    c.reset(m)  # fits
+    R0 = m.X_o[3:].reshape(3, 3)
+    R = R0 @ axis_angle(GRASP.position / np.linalg.norm(GRASP.position), 0.01)  # about O→grasp
+    turned = replace(m, X_o=np.concatenate([m.X_o[:3], R.ravel()]))  # the grasp point stays
+    with pytest.raises(ConfigError, match=r"e-1\d m and 0.01 rad from grasp 0"):
+        c.reset(turned)

@@ -308,7 +308,11 @@ class MeasurementContract:
                 continue
             pose = grasp_pose(robot, np.asarray(measurement.q[i], dtype=float), k)
             distance = float(np.linalg.norm(pose[:3] - targets[i, :3]))
-            yaw_error = abs(float(wrap_angle(pose[3] - targets[i, 3]))) if k == 4 else 0.0
+            if k == 4:
+                yaw_error = abs(float(wrap_angle(pose[3] - targets[i, 3])))
+            else:  # the angle of the rotation between the grasp frame and its grasp
+                R_err = pose[3:].reshape(3, 3).T @ targets[i, 3:].reshape(3, 3)
+                yaw_error = float(np.arccos(np.clip(0.5 * (np.trace(R_err) - 1.0), -1.0, 1.0)))
             if distance <= tol and yaw_error <= tol:
                 continue
             gaps = np.linalg.norm(targets[:, :3] - pose[:3], axis=1)
