@@ -38,9 +38,18 @@ step 4 adds position feedback on robot i's own grasp to its ``V_g_r`` (and its d
 robot not commanded (after a release) gets zero torques in step 5 and no adaptation in step 6.
 Everything else, and every step while all grasps are active, is unchanged.
 
-Implementation: the step is the batched form of :func:`comanip.control.recursion.vdc_recursion`
-(robots with the same number of joints stacked, every body's regressor in one product, one
-projected step for all estimates; :mod:`comanip.control._batch`), tested to give the same
+The 6-DoF task (``payload.task_dim = 6``; docs/sixdof_control.md, docs/deviations.md (p)) runs
+:meth:`_VDCBase._step_sixdof`, robot by robot through the readable recursion: quaternion
+rotation error in step 1, the object as a full 13-parameter body, the 6-D grasp map, Γ_i 6×6.
+Robots with more velocity coordinates than the task (either task) take ζ_r from the
+pseudo-inverse with its EXACT derivative and a null-space velocity toward a posture
+(:func:`comanip.control.recursion.required_reduced_motion`), and a self-motion damping
+``c (I - J⁺J)(ζ_r - ζ)`` (``null_damping``) is added to their generalized forces.
+
+Implementation: the 4-DoF step is the batched form of
+:func:`comanip.control.recursion.vdc_recursion` (robots with the same number of joints
+stacked, every body's regressor in one product, one projected step for all estimates;
+:mod:`comanip.control._batch`), tested to give the same
 torques as that pure function from the step's own ζ_r, dζ_r, θ̂ and tip loads. The virtual power
 flows are computed on demand by :meth:`_VDCBase.diagnostics`.
 """
