@@ -46,6 +46,7 @@ from comanip.control.recursion import (
     object_required_velocity,
     object_task_wrench,
     required_reduced_motion,
+    self_motion_damping,
     task_jacobian_and_rate,
 )
 from comanip.errors import ConfigError, DimensionError, SingularityError
@@ -451,10 +452,15 @@ def test_controller_step_equals_pure_recursion(n_robots: int | str, name: str) -
             robot, m.q[i], m.zeta[i], d["zeta_r"], d["dzeta_r"], d["theta_hat"], d["tip"], **extra
         )
         tau_ref = ref.tau
-        if robot.n_dof > 4:  # redundant: the self-motion damping c (I - J⁺J)(ζ_r - ζ), c = 20
-            J = task_jacobian(robot, m.q[i])
-            P = np.eye(robot.n_dof) - np.linalg.pinv(J) @ J
-            tau_ref = actuator_torques(robot, ref.u + 20.0 * P @ (d["zeta_r"] - m.zeta[i]))
+        if robot.n_dof > 4:  # redundant: the self-motion damping (c = 20 1/s)
+            damp = self_motion_damping(
+                ref.motion.J[: robot.n_bodies],
+                d["theta_hat"],
+                task_jacobian(robot, m.q[i]),
+                d["zeta_r"] - m.zeta[i],
+                20.0,
+            )
+            tau_ref = actuator_torques(robot, ref.u + damp)
         np.testing.assert_allclose(cmd.tau[i], tau_ref, rtol=1e-12, atol=1e-10)
         np.testing.assert_allclose(d["F_cut"], ref.F_cut, rtol=1e-12, atol=1e-10)
     # the grasp wrenches reproduce the object's required wrench: W f_d = F_o_r (eqs. 8, 17)

@@ -36,6 +36,7 @@ from comanip.control.recursion import (
     posture_velocity,
     quaternion_error,
     required_reduced_motion,
+    self_motion_damping,
     task_jacobian_and_rate,
     tip_wrench,
     vdc_recursion,
@@ -832,8 +833,9 @@ def test_sixdof_step_equals_the_pure_recursion(name: str) -> None:
         ref = vdc_recursion(
             robot, m.q[i], m.zeta[i], d["zeta_r"], d["dzeta_r"], d["theta_hat"], d["tip"], **extra
         )
-        P = np.eye(robot.n_dof) - np.linalg.pinv(J) @ J
-        u = ref.u + 20.0 * P @ (d["zeta_r"] - m.zeta[i])
+        u = ref.u + self_motion_damping(
+            ref.motion.J[: robot.n_bodies], d["theta_hat"], J, d["zeta_r"] - m.zeta[i], 20.0
+        )
         np.testing.assert_allclose(cmd.tau[i], actuator_torques(robot, u), rtol=1e-12, atol=1e-10)
         assert diag.power_flows[i].shape == (robot.n_joints + 2, 2)
     X_d, V_d, A_d = traj.evaluate(m.t)
@@ -867,3 +869,28 @@ def test_reset_refuses_a_start_whose_grasp_orientation_does_not_fit() -> None:
     turned = replace(m, X_o=np.concatenate([m.X_o[:3], R.ravel()]))  # the grasp point stays
     with pytest.raises(ConfigError, match=r"e-1\d m and 0.01 rad from grasp 0"):
         c.reset(turned)
+
+
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_self_motion_damping_is_inertia_consistent_and_dissipative(name: str) -> None:
+    """With θ̂ = θ, M̂ is Sᵀ M S of Pinocchio's CRBA; the damping's acceleration M⁻¹ u is
+    c times the inertia-weighted null-space projection of Δζ (so J M⁻¹ u = 0 and applying it
+    twice changes nothing), and it never adds energy."""
+    robot = ROBOTS[name]
+    pr = pinocchio_robot(robot)
+    th = theta_true(robot)
+    rng = np.random.default_rng(81)
+    for _ in range(5):
+        q = random_q(robot, rng)
+        M_r, _ = reduced_dynamics(pr, q, np.zeros(robot.n_dof))
+        J_b = chain_motion(robot, q, np.zeros(robot.n_dof)).J[: robot.n_bodies]
+        J = task_jacobian(robot, q, 6)
+        for _ in range(5):
+            dz = rng.normal(size=robot.n_dof)
+            u = self_motion_damping(J_b, th, J, dz, 3.0)
+            a = np.linalg.solve(M_r, u) / 3.0  # N_M Δζ
+            assert np.abs(J @ a).max() <= 1e-9 * np.abs(a).max()
+            again = np.linalg.solve(M_r, self_motion_damping(J_b, th, J, a, 3.0)) / 3.0
+            np.testing.assert_allclose(again, a, rtol=0, atol=1e-9 * np.abs(a).max())
+            assert dz @ u >= -1e-12 * np.abs(u).max()
+            assert np.abs(u).max() > 0.0

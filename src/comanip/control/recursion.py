@@ -48,7 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comanip.errors import DimensionError, SingularityError
-from comanip.rigid_body import N_PARAMETERS, regressor
+from comanip.rigid_body import N_PARAMETERS, mass_matrix, regressor
 from comanip.robots.description import MobileManipulator
 from comanip.robots.kinematics import ChainMotion, ChainPoses, chain_motion
 from comanip.spatial import GRAVITY, force_transform, skew, wrap_angle
@@ -72,6 +72,7 @@ __all__ = [
     "posture_velocity",
     "quaternion_error",
     "required_reduced_motion",
+    "self_motion_damping",
     "task_jacobian_and_rate",
     "tip_wrench",
     "vdc_recursion",
@@ -455,6 +456,51 @@ def null_space_projector(J_i: ArrayLike) -> FloatArray:
     """``I - J⁺ J`` (orthogonal projector onto the null space of J_i; zero for a square J_i)."""
     J = np.asarray(J_i, dtype=float)
     return np.asarray(np.eye(J.shape[1]) - np.linalg.pinv(J) @ J)
+
+
+def self_motion_damping(
+    J_bodies: ArrayLike,
+    theta_hat: ArrayLike,
+    J_i: ArrayLike,
+    dzeta: ArrayLike,
+    gain: float,
+) -> FloatArray:
+    r"""The self-motion damping ``c M̂ N_M Δζ`` of a redundant robot (docs/deviations.md (p)).
+
+    ``M̂ = Σ_k J_kᵀ M̂_k J_k`` is the robot's ESTIMATED reduced mass matrix (M̂_k the VDC mass
+    matrix of θ̂_k), ``N_M = I - M̂⁻¹ J_iᵀ (J_i M̂⁻¹ J_iᵀ)⁻¹ J_i`` the inertia-weighted
+    (dynamically consistent) null-space projector, ``Δζ = ζ_r - ζ``. So
+
+        c M̂ N_M = c (M̂ - J_iᵀ (J_i M̂⁻¹ J_iᵀ)⁻¹ J_i)
+
+    is symmetric positive semidefinite (the term only removes energy, ``Δζᵀ M̂ N_M Δζ >= 0``),
+    produces no force along the task (``J_i M̂⁻¹ u = 0``: it accelerates the self-motion only),
+    and its acceleration response ``M̂⁻¹ u = c N_M Δζ`` is c times a projector: the discrete
+    loop needs ``c T < 2`` whatever the joints' inertias (a damping ``c N Δζ`` with the
+    Euclidean projector N mixes a heavy platform into a light wrist and chatters). If M̂ is not
+    positive definite (estimates far from physical), the term is zero.
+
+    Parameters
+    ----------
+    J_bodies : array_like, shape (1 + n, 6, m)
+        Body Jacobians of the platform and the links.
+    theta_hat : array_like, shape (1 + n, 13)
+    J_i : array_like, shape (k, m)
+    dzeta : array_like, shape (m,)
+    gain : float
+        c, 1/s.
+    """
+    Jb = np.asarray(J_bodies, dtype=float)
+    M = np.einsum("kia,kij,kjb->ab", Jb, mass_matrix(np.asarray(theta_hat, dtype=float)), Jb)
+    J = np.asarray(J_i, dtype=float)
+    dz = np.asarray(dzeta, dtype=float)
+    try:
+        L = np.linalg.cholesky(0.5 * (M + M.T))
+        Minv_Jt = np.linalg.solve(L.T, np.linalg.solve(L, J.T))
+        Lam = np.linalg.inv(J @ Minv_Jt)  # task-space inertia (J M̂⁻¹ Jᵀ)⁻¹
+    except np.linalg.LinAlgError:
+        return np.zeros_like(dz)
+    return np.asarray(gain * (M @ dz - J.T @ (Lam @ (J @ dz))))
 
 
 def posture_velocity(

@@ -84,6 +84,7 @@ from comanip.control.recursion import (
     pose_error_and_rate,
     posture_velocity,
     required_reduced_motion,
+    self_motion_damping,
     task_jacobian_and_rate,
     tip_wrench,
     vdc_recursion,
@@ -859,7 +860,11 @@ class _VDCBase(MeasurementContract, GraspActivity):
             if grp.damp is not None:
                 u += grp.damp * (zeta_r - z_g)
             if J_i.shape[2] > k and self.null_damping > 0.0:
-                u += self._null_damping_forces(J_i, zeta_r - z_g)
+                th_g = grp.take(theta_used)
+                for j in range(len(grp.idx)):
+                    u[j] += self_motion_damping(
+                        batch.J[j, : grp.nb], th_g[j], J_i[j], zeta_r[j] - z_g[j], self.null_damping
+                    )
             tau = batch.actuator_torques(u)
             if not nominal:  # a robot not commanded (released: its safe stop owns it) gets 0
                 tau[~self._commanded[grp.idx]] = 0.0
@@ -1023,12 +1028,6 @@ class _VDCBase(MeasurementContract, GraspActivity):
             )
         return zeta_r, dzeta_r
 
-    def _null_damping_forces(self, J_i: FloatArray, dzeta: FloatArray) -> FloatArray:
-        """``c (I - J⁺J) Δζ`` for a stack (the self-motion damping of :class:`VDCSettings`)."""
-        nd = J_i.shape[-1]
-        P = np.eye(nd) - np.linalg.pinv(J_i) @ J_i
-        return np.asarray(self.null_damping * np.einsum("gij,gj->gi", P, dzeta))
-
     def _step_sixdof(self, t: float, m: Measurement) -> Command:
         r"""One step of the 6-DoF task (DESIGN §10; docs/sixdof_control.md), robot by robot
         through the readable recursion (:func:`~comanip.control.recursion.vdc_recursion`).
@@ -1136,7 +1135,13 @@ class _VDCBase(MeasurementContract, GraspActivity):
             )
             u = rec.u
             if self._redundant[i] and self.null_damping > 0.0:
-                u = u + self._null_damping_forces(J_i[None], (zeta_r - z)[None])[0]
+                u = u + self_motion_damping(
+                    rec.motion.J[: robot.n_bodies],
+                    theta_used[rows],
+                    J_i,
+                    zeta_r - z,
+                    self.null_damping,
+                )
             tau = actuator_torques(robot, u) if commanded else np.zeros(robot.n_dof)
             taus.append(tau)
             assert rec.motion.V_r is not None
