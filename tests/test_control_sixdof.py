@@ -735,9 +735,9 @@ def test_null_space_motion_is_regulated_toward_the_posture() -> None:
     assert err[-1] < 0.8 * err[0]  # moved toward the posture ...
     assert np.all(np.diff(err) <= 1e-9)  # ... monotonically (gradient projected on the null space)
     # The posture's pull starts as a step of the required self-motion velocity (ζ_r jumps by
-    # K_n N (q_posture - q)); through the coupled inertia it disturbs the grasp task a little,
-    # and the disturbance dies out as the self-motion settles.
-    assert pos.max() < 1e-3 and rot.max() < 1e-3
+    # K_n N (q_posture - q)); the inertia-consistent damping exerts no task force, so the grasp
+    # task is disturbed only at the zero-order hold's level (3e-7 m measured), and it settles.
+    assert pos.max() < 1e-5 and rot.max() < 1e-5
     assert pos[-1] < 0.2 * pos.max() and rot[-1] < 0.2 * rot.max()
 
 

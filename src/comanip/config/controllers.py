@@ -119,8 +119,9 @@ _NULL_DAMPING = Annotated[
     float,
     _GAIN,
     Field(
-        description="redundant robots: damping c (I - J⁺J)(ζ_r - ζ) of the self-motion, in the "
-        "reduced coordinates' force units, in [0, 1e9] (0: off)"
+        description="redundant robots: rate c of the self-motion damping c M̂ N_M (ζ_r - ζ) "
+        "(M̂ the estimated reduced mass matrix, N_M the inertia-weighted null-space projector), "
+        "1/s, in [0, 1e9] (0: off; c T < 2 for stability)"
     ),
 ]
 

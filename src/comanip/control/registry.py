@@ -40,8 +40,9 @@ Redundant robots (more velocity coordinates than the task), every VDC controller
 (the arm posture of the null-space velocity: a number, one value per arm joint for every robot,
 or N such lists; default the start configuration's arm joints), ``posture_gain`` (K_n, 1/s,
 default 1: a time constant of 1 s, far slower than the task's λ = 180 1/s, so the self-motion
-does not compete with tracking), ``null_damping`` (c of ``c (I - J⁺J)(ζ_r - ζ)``, default 20: of
-the order of the joint damping of ``zhu``, it damps the self-motion that Γ s_i cannot see).
+does not compete with tracking), ``null_damping`` (the rate c of the self-motion damping
+``c M̂ N_M (ζ_r - ζ)``, 1/s, default 20: c T = 0.02 at 1 ms, far inside the zero-order hold's
+limit c T < 2; it damps the self-motion that Γ s_i cannot see).
 They have no effect on a robot whose task Jacobian is square (the reference robot).
 
 ``zhu``: ``period``, ``lam``, ``max_condition``, ``gravity`` as above; ``K_object`` (a number or

@@ -44,7 +44,7 @@ rotation error in step 1, the object as a full 13-parameter body, the 6-D grasp 
 Robots with more velocity coordinates than the task (either task) take ζ_r from the
 pseudo-inverse with its EXACT derivative and a null-space velocity toward a posture
 (:func:`comanip.control.recursion.required_reduced_motion`), and a self-motion damping
-``c (I - J⁺J)(ζ_r - ζ)`` (``null_damping``) is added to their generalized forces.
+``c M̂ N_M (ζ_r - ζ)`` (``null_damping``) is added to their generalized forces.
 
 Implementation: the 4-DoF step is the batched form of
 :func:`comanip.control.recursion.vdc_recursion` (robots with the same number of joints
@@ -255,10 +255,13 @@ class VDCSettings:
     posture_gain : float
         K_n of the null-space posture velocity, 1/s (default 1; 0: minimum-norm ζ_r).
     null_damping : float
-        Redundant robots only: a damping ``u += c (I - J⁺J)(ζ_r - ζ)`` on the self-motion, in
-        the reduced coordinates' generalized-force units (default 20; 0: off). The grasp-level
-        Γ s_i does not see the self-motion, so without it the null-space velocity error of the
-        paper's scheme is only bounded (it adds ``-c |(I - J⁺J) Δζ|²`` to the Lyapunov rate).
+        Redundant robots only: the rate c (1/s, default 20; 0: off) of the self-motion damping
+        ``u += c M̂ N_M (ζ_r - ζ)`` (:func:`comanip.control.recursion.self_motion_damping`:
+        M̂ the estimated reduced mass matrix, N_M the inertia-weighted null-space projector).
+        The grasp-level Γ s_i does not see the self-motion, so without it the null-space
+        velocity error of the paper's scheme is not reduced at all (with θ̂ = θ and no
+        feedback the robot ignores the posture); the term adds ``-c Δζᵀ M̂ N_M Δζ <= 0`` to the
+        Lyapunov rate and exerts no force along the task.
     """
 
     period: float = 1e-3
