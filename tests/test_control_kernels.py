@@ -242,6 +242,11 @@ def oracle_vdc_step(
             dvg = dvg + c.lam * (W[i].T @ m.V_o - J_i @ zeta)
         out.s[i] = vg - J_i @ zeta
         zeta_r, dzeta_r = required_reduced_motion(J_i, dJ_i, vg, dvg, c.max_condition, m.t)
+        if J_i.shape[1] > J_i.shape[0]:
+            # The compiled 4-DoF step keeps the minimum-norm derivative for a redundant robot
+            # (docs/deviations.md (e)): J⁺ (dV_g_r - dJ_i ζ_r), without the null-space term of
+            # d(J⁺) that the readable (6-DoF) resolution adds.
+            dzeta_r = np.linalg.pinv(J_i) @ (dvg - dJ_i @ zeta_r)
         th = theta[offsets[i] : offsets[i + 1]]
         if zhu:
             extra = {
