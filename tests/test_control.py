@@ -313,7 +313,9 @@ def test_required_reduced_motion_singular_and_redundant() -> None:
     zeta_r, dzeta_r = required_reduced_motion(J, dJ, V, 2 * V)
     np.testing.assert_allclose(J @ zeta_r, V, atol=1e-12)
     np.testing.assert_allclose(zeta_r, np.linalg.pinv(J) @ V, atol=1e-12)
-    np.testing.assert_allclose(dzeta_r, np.linalg.pinv(J) @ (2 * V - dJ @ zeta_r), atol=1e-12)
+    # The exact derivative (docs/deviations.md (p)): J dζ_r + dJ ζ_r = dV_g_r; it is checked
+    # against finite differences along a trajectory in tests/test_control_sixdof.py.
+    np.testing.assert_allclose(J @ dzeta_r + dJ @ zeta_r, 2 * V, atol=1e-12)
     with pytest.raises(SingularityError, match="columns"):
         required_reduced_motion(np.ones((4, 3)), np.ones((4, 3)), V, V)
 
@@ -380,6 +382,7 @@ def test_controller_step_equals_pure_recursion(n_robots: int | str, name: str) -
         ref = vdc_recursion(
             robot, m.q[i], m.zeta[i], d["zeta_r"], d["dzeta_r"], d["theta_hat"], d["tip"], **extra
         )
+        # A redundant robot's 4-DoF step has no self-motion damping (docs/deviations.md (e)).
         np.testing.assert_allclose(cmd.tau[i], ref.tau, rtol=1e-12, atol=1e-10)
         np.testing.assert_allclose(d["F_cut"], ref.F_cut, rtol=1e-12, atol=1e-10)
     # the grasp wrenches reproduce the object's required wrench: W f_d = F_o_r (eqs. 8, 17)

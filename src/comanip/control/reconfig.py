@@ -62,7 +62,17 @@ def active_load_share(
     Returns
     -------
     ndarray, shape (N, k)
+
+    Notes
+    -----
+    The 4-DoF task (k = 4) uses the compiled kernel, the 6-DoF task (k = 6) the same inverse
+    in numpy (:func:`_weighted_share`).
     """
+    if W.ndim == 3 and W.shape[1:] == (6, 6):
+        f6 = np.zeros((W.shape[0], 6))
+        if active.any():
+            f6[active] = _weighted_share(W[active], alpha[active], F_o)
+        return f6
     from comanip.control import _kernels  # numba: imported on use (fast start)
 
     f = np.zeros((W.shape[0], 4))
@@ -87,6 +97,14 @@ def active_internal_part(W: FloatArray, active: BoolArray, f: FloatArray) -> Flo
     -------
     ndarray, shape (N, k)
     """
+    if W.ndim == 3 and W.shape[1:] == (6, 6):  # 6-DoF task: numpy, as active_load_share
+        out6 = np.zeros((W.shape[0], 6))
+        if active.any():
+            Wa, fa = W[active], f[active]
+            F = np.einsum("nij,nj->i", Wa, fa)
+            eq = np.full(Wa.shape[0], 1.0 / Wa.shape[0])
+            out6[active] = fa - _weighted_share(Wa, eq, F)
+        return out6
     from comanip.control import _kernels  # numba: imported on use (fast start)
 
     out = np.zeros((W.shape[0], 4))
@@ -95,6 +113,14 @@ def active_internal_part(W: FloatArray, active: BoolArray, f: FloatArray) -> Flo
         out,
     )  # fmt: skip
     return out
+
+
+def _weighted_share(W: FloatArray, alpha: FloatArray, F_o: FloatArray) -> FloatArray:
+    """``W⁺ F_o`` with ``W⁺ = Λ Wᵀ (W Λ Wᵀ)⁻¹``, ``Λ = diag(α_i I)``, applied without forming
+    it (the 6-DoF task; the same inverse as :func:`comanip.payload.load_distribution`)."""
+    G = np.einsum("n,nij,nkj->ik", alpha, W, W)
+    y = np.linalg.solve(G, F_o)
+    return np.asarray(alpha[:, None] * np.einsum("nji,j->ni", W, y))
 
 
 def _lever_arms(W: FloatArray) -> FloatArray:

@@ -38,11 +38,22 @@ step 4 adds position feedback on robot i's own grasp to its ``V_g_r`` (and its d
 robot not commanded (after a release) gets zero torques in step 5 and no adaptation in step 6.
 Everything else, and every step while all grasps are active, is unchanged.
 
-Implementation: the whole step (1-6, every robot, the reconfiguration branches) is one compiled
-kernel call, :func:`comanip.control._kernels.vdc_step`, over flat arrays built on the first
-reset or step; the readable functions (:func:`comanip.control.recursion.vdc_recursion`,
+The 6-DoF task (``payload.task_dim = 6``; docs/sixdof_control.md, docs/deviations.md (p)) runs
+:meth:`_VDCBase._step_sixdof`, robot by robot through the readable recursion: quaternion
+rotation error in step 1, the object as a full 13-parameter body, the 6-D grasp map, Γ_i 6×6.
+There, robots with more velocity coordinates than the task take ζ_r from the pseudo-inverse
+with its EXACT derivative and a null-space velocity toward a posture
+(:func:`comanip.control.recursion.required_reduced_motion`), and a self-motion damping
+``c M̂ N_M (ζ_r - ζ)`` (``null_damping``) is added to their generalized forces.
+
+Implementation: the whole 4-DoF step (1-6, every robot, the reconfiguration branches) is one
+compiled kernel call, :func:`comanip.control._kernels.vdc_step`, over flat arrays built on the
+first reset or step; the readable functions (:func:`comanip.control.recursion.vdc_recursion`,
 :mod:`comanip.payload`, :func:`comanip.adaptation.projected_step`) are the oracles it is tested
-against (tests/test_control_kernels.py). The virtual power flows are computed on demand by
+against (tests/test_control_kernels.py). For a redundant robot the kernel uses
+``J⁺ = Jᵀ(JJᵀ)⁻¹`` with the minimum-norm derivative ``dζ_r = J⁺ (dV_g_r - dJ_i ζ_r)`` and no
+posture or self-motion damping (``posture``, ``posture_gain`` and ``null_damping`` act in the
+6-DoF task only; docs/deviations.md (e)). The virtual power flows are computed on demand by
 :meth:`_VDCBase.diagnostics` with the readable functions.
 """
 
@@ -50,26 +61,41 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from comanip.adaptation import ParameterBounds
+from comanip.adaptation import ParameterBounds, projected_step
 from comanip.control.base import BodyEstimate, ControllerDiagnostics, MeasurementContract
-from comanip.control.reconfig import GraspActivity
+from comanip.control.reconfig import GraspActivity, active_internal_part, active_load_share
 from comanip.control.recursion import (
+    actuator_torques,
     backward_recursion,
     body_gravity,
     cut_power_flows,
     generalized_forces,
+    object_body_motion_6d,
+    object_required_velocity_6d,
+    object_world_wrench,
+    pose_error_and_rate,
+    posture_velocity,
+    required_reduced_motion,
+    self_motion_damping,
+    task_jacobian_and_rate,
     tip_wrench,
+    vdc_recursion,
 )
 from comanip.errors import ConfigError, DimensionError, SingularityError
-from comanip.payload import Payload
-from comanip.rigid_body import regressor
+from comanip.payload import (
+    Payload,
+    grasp_map_blocks,
+    grasp_poses,
+    grasp_velocity_drift,
+)
+from comanip.rigid_body import N_PARAMETERS, regressor
 from comanip.robots.description import MobileManipulator
 from comanip.robots.kinematics import chain_motion
 from comanip.signals import Command, Measurement
@@ -102,6 +128,55 @@ def _nonneg_vectors(
         arr.setflags(write=False)
         out.append(arr)
     return tuple(out)
+
+
+def _gain_blocks(values: Sequence[ArrayLike], name: str) -> tuple[FloatArray, ...]:
+    """Per robot a diagonal (1-D, >= 0) or a full square gain (symmetric positive semidefinite)."""
+    out = []
+    for i, g in enumerate(values):
+        arr = np.array(g, dtype=float)
+        if arr.ndim == 1:
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+                raise ConfigError(f"{name}[{i}] must be finite and >= 0, got {arr.tolist()}")
+            arr.setflags(write=False)
+            out.append(arr)
+            continue
+        if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+            raise DimensionError(
+                f"{name}[{i}] must be a diagonal (k,) or a square (k, k) matrix, got {arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)) or float(np.max(np.abs(arr - arr.T))) > 1e-12 * max(
+            1.0, float(np.max(np.abs(arr)))
+        ):
+            raise ConfigError(f"{name}[{i}] must be finite and symmetric, got {arr.tolist()}")
+        if float(np.min(np.linalg.eigvalsh(arr))) < -1e-12 * max(1.0, float(np.max(np.abs(arr)))):
+            raise ConfigError(f"{name}[{i}] must be positive semidefinite, got {arr.tolist()}")
+        arr.setflags(write=False)
+        out.append(arr)
+    return tuple(out)
+
+
+def _redundancy_options(
+    settings: VDCSettings | ZhuSettings,
+) -> None:
+    """Check and freeze the posture, posture_gain and null_damping of a settings object."""
+    for key in ("posture_gain", "null_damping"):
+        value = float(getattr(settings, key))
+        if not (np.isfinite(value) and value >= 0.0):
+            raise ConfigError(f"{key} must be >= 0 and finite, got {getattr(settings, key)}")
+        object.__setattr__(settings, key, value)
+    if settings.posture is not None:
+        postures = []
+        for i, p in enumerate(settings.posture):
+            arr = np.array(p, dtype=float)
+            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise ConfigError(
+                    f"posture[{i}] must be a finite vector (one value per arm joint), got "
+                    f"{arr.tolist()}"
+                )
+            arr.setflags(write=False)
+            postures.append(arr)
+        object.__setattr__(settings, "posture", tuple(postures))
 
 
 def _optional_array(value: ArrayLike | None, name: str) -> FloatArray | None:
@@ -143,7 +218,8 @@ class VDCSettings:
         λ of eq. 9, 1/s (paper: 180).
     Gamma : tuple of array_like
         Per robot, the diagonal of Γ_i, shape (k,) (paper: (200, 200, 200, 200); N/(m/s) on the
-        force rows and N·m/(rad/s) on the yaw row).
+        force rows and N·m/(rad/s) on the yaw row); for the 6-DoF task also a full symmetric
+        positive semidefinite 6×6 Γ_i.
     object_estimate : BodyEstimate
         θ̂_o(0), bounds and ρ of the object.
     body_estimates : tuple of tuple of BodyEstimate
@@ -169,6 +245,23 @@ class VDCSettings:
         with P_int the projection on the active grasps' internal wrenches: an integral action that
         drives the internal part of the measured wrenches to that of f_d without touching the
         object's net wrench. Needs ``Measurement.grasp_wrenches``; without them it does nothing.
+    posture : tuple of array_like, optional
+        Redundant robots in the 6-DoF task only (more velocity coordinates than the task; the
+        compiled 4-DoF step ignores it, docs/deviations.md (e)): per robot the arm
+        posture q_posture (one value per joint) that the null-space velocity
+        ``ζ_n = (I - J⁺J) (0, 0, K_n (q_posture - q_arm))`` moves toward (default: the arm
+        joints measured at ``reset``). Ignored for a robot whose J_i is square.
+    posture_gain : float
+        K_n of the null-space posture velocity, 1/s (default 1; 0: minimum-norm ζ_r).
+    null_damping : float
+        Redundant robots in the 6-DoF task only: the rate c (1/s, default 20; 0: off) of the
+        self-motion damping
+        ``u += c M̂ N_M (ζ_r - ζ)`` (:func:`comanip.control.recursion.self_motion_damping`:
+        M̂ the estimated reduced mass matrix, N_M the inertia-weighted null-space projector).
+        The grasp-level Γ s_i does not see the self-motion, so without it the null-space
+        velocity error of the paper's scheme is not reduced at all (with θ̂ = θ and no
+        feedback the robot ignores the posture); the term adds ``-c Δζᵀ M̂ N_M Δζ <= 0`` to the
+        Lyapunov rate and exerts no force along the task.
     """
 
     period: float = 1e-3
@@ -183,6 +276,9 @@ class VDCSettings:
     gravity: float = GRAVITY
     feedback_sign: float = 1.0
     internal_force_gain: float = 0.0
+    posture: tuple[FloatArray, ...] | None = None
+    posture_gain: float = 1.0
+    null_damping: float = 20.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "period", _positive(self.period, "period"))
@@ -202,7 +298,8 @@ class VDCSettings:
         if not (np.isfinite(lam) and lam >= 0.0):
             raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
         object.__setattr__(self, "lam", lam)
-        object.__setattr__(self, "Gamma", _nonneg_vectors(self.Gamma, "Gamma"))
+        object.__setattr__(self, "Gamma", _gain_blocks(self.Gamma, "Gamma"))
+        _redundancy_options(self)
         object.__setattr__(
             self, "body_estimates", _check_estimates(self.object_estimate, self.body_estimates)
         )
@@ -230,6 +327,8 @@ class ZhuSettings:
     joint_damping : tuple of array_like
         Per robot, shape (2 + n,): k of ``u += k (ζ_r - ζ)`` for (v, ω, q̇_1..n), in N/(m/s),
         N·m/(rad/s) and the joints' units.
+    posture, posture_gain, null_damping
+        As in :class:`VDCSettings` (redundant robots only).
     """
 
     period: float = 1e-3
@@ -244,9 +343,13 @@ class ZhuSettings:
     adapt: bool = True
     max_condition: float = 1e8
     gravity: float = GRAVITY
+    posture: tuple[FloatArray, ...] | None = None
+    posture_gain: float = 1.0
+    null_damping: float = 20.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "period", _positive(self.period, "period"))
+        _redundancy_options(self)
         lam = float(self.lam)
         if not (np.isfinite(lam) and lam >= 0.0):
             raise ConfigError(f"lam must be >= 0 and finite, got {self.lam}")
@@ -348,6 +451,48 @@ class _Fast:
         )
 
 
+@dataclass
+class _GroupStep:
+    """Arrays of one group of robots at one 6-DoF step (rows follow ``idx``; the 6-DoF step makes
+    one group per robot)."""
+
+    idx: NDArray[np.intp]
+    q: FloatArray
+    zeta: FloatArray
+    zeta_r: FloatArray
+    dzeta_r: FloatArray
+    J_i: FloatArray
+    tip: FloatArray
+    F_cut: FloatArray
+    u: FloatArray
+
+
+@dataclass
+class _StepRecord:
+    """What one 6-DoF step leaves behind for :meth:`_VDCBase.diagnostics` (computed lazily; the
+    4-DoF step leaves a :class:`_Frame`)."""
+
+    t: float
+    theta_hat: FloatArray  # (B, 13), the estimates used for the command
+    V_o_r: FloatArray
+    f_d: FloatArray
+    s: FloatArray
+    object_side_error: FloatArray  # (N, k): W_i^T (V_o_r - V_o)
+    groups: tuple[_GroupStep, ...]
+    dzeta_estimate: tuple[FloatArray, ...] | None
+    grasp_wrenches: FloatArray | None
+    grasp_active: NDArray[np.bool_] | None = None  # None: every grasp active
+    diagnostics: ControllerDiagnostics | None = field(default=None)
+    diagnostics_have_flows: bool = False
+
+    def robot(self, i: int) -> tuple[_GroupStep, int]:
+        for grp in self.groups:
+            hit = np.flatnonzero(grp.idx == i)
+            if hit.size:
+                return grp, int(hit[0])
+        raise IndexError(i)
+
+
 class _VDCBase(MeasurementContract, GraspActivity):
     """The common VDC step; subclasses choose the feedback (see the module docstring).
 
@@ -382,16 +527,14 @@ class _VDCBase(MeasurementContract, GraspActivity):
         K_object: FloatArray | None,
         K_bodies: tuple[FloatArray, ...] | None,
         joint_damping: tuple[FloatArray, ...] | None,
+        posture: tuple[FloatArray, ...] | None = None,
+        posture_gain: float = 1.0,
+        null_damping: float = 20.0,
     ) -> None:
         self.robots: tuple[MobileManipulator, ...] = tuple(robots)
         self.payload = payload
         self.trajectory = trajectory
         N = len(self.robots)
-        if payload.task_dim != 4:
-            raise ConfigError(
-                f"payload.task_dim = {payload.task_dim}: the VDC controllers implement the 4-DoF "
-                "task (x, y, z, yaw) only"
-            )
         if payload.n_grasps != N or N == 0:
             raise ConfigError(
                 f"robots: {N} given but the payload has {payload.n_grasps} grasps; one robot per "
@@ -455,7 +598,17 @@ class _VDCBase(MeasurementContract, GraspActivity):
 
         # Feedback of the two variants, checked against the robots once.
         self._Gamma: FloatArray | None = None
-        if Gamma is not None:
+        self._Gamma6: FloatArray | None = None  # (N, 6, 6): the 6-DoF task's full Γ_i
+        if Gamma is not None and k == 6:
+            if len(Gamma) != N or any(g.shape not in ((6,), (6, 6)) for g in Gamma):
+                raise ConfigError(
+                    f"Gamma must hold one (6,) diagonal or (6, 6) matrix per robot ({N}), got "
+                    f"shapes {[g.shape for g in Gamma]}"
+                )
+            self._Gamma6 = feedback_sign * np.array(
+                [np.diag(g) if g.ndim == 1 else g for g in Gamma]
+            )
+        elif Gamma is not None:
             if len(Gamma) != N or any(g.shape != (k,) for g in Gamma):
                 raise ConfigError(
                     f"Gamma must hold one ({k},) diagonal per robot ({N}), got shapes "
@@ -492,18 +645,39 @@ class _VDCBase(MeasurementContract, GraspActivity):
                         f"joint_damping[{i}] must have shape ({robot.n_dof},), got {kd.shape}"
                     )
         self._joint_damping = joint_damping
+        # Redundancy resolution (recursion.required_reduced_motion): robots with more velocity
+        # coordinates than the task get a null-space velocity toward a posture.
+        self._redundant = np.array([robot.n_dof > k for robot in self.robots])
+        if posture is not None:
+            if len(posture) != N:
+                raise ConfigError(
+                    f"posture must hold one entry per robot ({N}), got {len(posture)}"
+                )
+            for i, (p, robot) in enumerate(zip(posture, self.robots, strict=True)):
+                if p.shape != (robot.n_joints,):
+                    raise ConfigError(
+                        f"posture[{i}] must have shape ({robot.n_joints},) (one value per arm "
+                        f"joint of {robot.name!r}), got {p.shape}"
+                    )
+        self._posture_given = posture
+        self._posture: tuple[FloatArray, ...] | None = posture
+        self.posture_gain = float(posture_gain)
+        self.null_damping = float(null_damping)
 
         self._p_grasp = np.array([g.position for g in payload.grasps])
         self._grasp_yaw = np.array([g.yaw for g in payload.grasps])
         # shapes of a measurement: X_o and V_o, then (q, ζ) per robot
         self._task_shape = (k,)
+        self._pose_shape = (payload.pose_size,)
         self._robot_shapes = tuple(((r.nq,), (r.n_dof,)) for r in self.robots)
 
         self._theta_hat = self._theta0.copy()
         # (θ̂ used, Yᵀ(V_r − V)) of the last step, to redo its update over the actual interval
         # when adapt_time_step is on.
         self._pending_update: tuple[FloatArray, FloatArray] | None = None
-        self._last: _Frame | None = None
+        self._last: _Frame | None = None  # the 4-DoF step's record
+        self._record: _StepRecord | None = None  # the 6-DoF step's record
+        self._prev_zeta: tuple[FloatArray, ...] | None = None  # 6-DoF: ζ of the step before
         self._prev_t: float | None = None
         self._frozen_rows = np.zeros(B, dtype=bool)
         self._fast: _Fast | None = None  # the compiled step's arrays (first reset or step)
@@ -540,7 +714,7 @@ class _VDCBase(MeasurementContract, GraspActivity):
         if (
             len(m.q) == self._N
             and len(m.zeta) == self._N
-            and np.shape(m.X_o) == self._task_shape
+            and np.shape(m.X_o) == self._pose_shape
             and np.shape(m.V_o) == self._task_shape
             and all(
                 np.shape(q) == sq and np.shape(z) == sz
@@ -560,11 +734,11 @@ class _VDCBase(MeasurementContract, GraspActivity):
                     f"measurement of robot {i} ({robot.name!r}): q must have shape ({robot.nq},) "
                     f"and zeta ({robot.n_dof},), got {np.shape(m.q[i])} and {np.shape(m.zeta[i])}"
                 )
-        k = self._k
-        if np.shape(m.X_o) != (k,) or np.shape(m.V_o) != (k,):
+        k, n_pose = self._k, self.payload.pose_size
+        if np.shape(m.X_o) != (n_pose,) or np.shape(m.V_o) != (k,):
             raise DimensionError(
-                f"measurement X_o and V_o must have shape ({k},), got {np.shape(m.X_o)} and "
-                f"{np.shape(m.V_o)}"
+                f"measurement X_o and V_o must have shape ({n_pose},) and ({k},), got "
+                f"{np.shape(m.X_o)} and {np.shape(m.V_o)}"
             )
 
     def _fast_state(self) -> _Fast:
@@ -592,12 +766,19 @@ class _VDCBase(MeasurementContract, GraspActivity):
         self._theta_hat = self._theta0.copy()
         self._f_internal = np.zeros_like(self._f_internal)
         self._last = None
+        self._record = None
+        self._prev_zeta = None
         self._prev_t = None
-        self._fast_state()
+        self._posture = self._posture_given
+        if self._posture is None:  # default: the start configuration's arm joints
+            self._posture = tuple(np.array(q[3:], dtype=float) for q in measurement.q)
+        if self._k == 4:
+            self._fast_state()
 
     def step(self, t: float, measurement: Measurement) -> Command:
-        """Torques for time t (module docstring, steps 1-6), one compiled kernel call
-        (:func:`comanip.control._kernels.vdc_step`).
+        """Torques for time t (module docstring, steps 1-6): for the 4-DoF task one compiled
+        kernel call (:func:`comanip.control._kernels.vdc_step`), for the 6-DoF task
+        :meth:`_step_sixdof`.
 
         Raises
         ------
@@ -609,6 +790,16 @@ class _VDCBase(MeasurementContract, GraspActivity):
         m = measurement
         self._check_measurement(m)
         dt = self.time_step(t)
+        if self._k == 6:
+            if self._pending_update is not None and dt != self._period:
+                # The last update assumed one period; redo it over the interval that passed.
+                theta_prev, s_prev = self._pending_update
+                self._theta_hat = projected_step(
+                    theta_prev.ravel(), s_prev.ravel(), self._rho, self._bounds, dt
+                ).reshape(theta_prev.shape)
+            if self._posture is None:  # stepped without reset: the first measurement's arm joints
+                self._posture = tuple(np.array(q[3:], dtype=float) for q in m.q)
+            return self._step_sixdof(t, m)
         fast = self._fast_state()
         K = fast.kernels
         if self._pending_update is not None and dt != self._period:
@@ -675,16 +866,17 @@ class _VDCBase(MeasurementContract, GraspActivity):
     def compiled_step(self) -> dict[str, Any] | None:
         """The compiled step's arrays for a loop that calls
         :func:`comanip.control._kernels.controller_advance` itself (``comanip.fused_loop``),
-        or None when this controller's state makes that unsafe (a grasp inactive or a robot
-        not commanded, or an adaptation redo pending under ``adapt_time_step``).
+        or None when this controller's state makes that unsafe (a 6-DoF controller, a grasp
+        inactive or a robot not commanded, or an adaptation redo pending under
+        ``adapt_time_step``).
 
         Keys: ``layout``, ``ib``, ``fb``, ``frames`` (the two frame buffers, alternated as
         :meth:`step` does), ``current`` (the frame of the last good step), ``theta`` (θ̂, updated
         in place), ``f_internal`` (updated in place), ``theta_rows`` (row offsets of the bodies
         in θ̂). After the loop, :meth:`compiled_steps_done` brings the Python side up to date.
         """
-        if not self._nominal or (self.adapt and self.adapt_time_step):
-            return None
+        if self._k != 4 or not self._nominal or (self.adapt and self.adapt_time_step):
+            return None  # the 6-DoF step is the readable one: no kernel state to hand over
         fast = self._fast_state()
         p = fast.packed
         return {
@@ -723,6 +915,216 @@ class _VDCBase(MeasurementContract, GraspActivity):
         self._last = frame
         fast.current = last_frame
 
+    def _robot_required_motion(
+        self,
+        i: int,
+        q: FloatArray,
+        zeta: FloatArray,
+        J_i: FloatArray,
+        dJ_i: FloatArray,
+        V_g_r: FloatArray,
+        dV_g_r: FloatArray,
+        t: float,
+        checked: bool,
+    ) -> tuple[FloatArray, FloatArray]:
+        """ζ_r, dζ_r of robot i (:func:`~comanip.control.recursion.required_reduced_motion`),
+        with the null-space posture velocity for a redundant robot. A robot not ``checked`` (not
+        commanded: its torques are zero) whose J_i is ill-conditioned gets zeros."""
+        zn = dzn = None
+        if self._redundant[i]:
+            assert self._posture is not None
+            zn, dzn = posture_velocity(self.robots[i], q, zeta, self._posture[i], self.posture_gain)
+        try:
+            return required_reduced_motion(J_i, dJ_i, V_g_r, dV_g_r, self.max_condition, t, zn, dzn)
+        except SingularityError as exc:
+            if checked:
+                raise SingularityError(f"{exc} at t = {t:.6g}", time=t) from None
+            return np.zeros(self.robots[i].n_dof), np.zeros(self.robots[i].n_dof)
+
+    def _step_sixdof(self, t: float, m: Measurement) -> Command:
+        r"""One step of the 6-DoF task (DESIGN §10; docs/sixdof_control.md), robot by robot
+        through the readable recursion (:func:`~comanip.control.recursion.vdc_recursion`).
+
+        1. ``V_o_r = V_d + λ [p_d - p; 2 ε]`` with ε the vector part of the quaternion error
+           ``R_d Rᵀ``, and its exact derivative along the measured V_o
+           (:func:`~comanip.control.recursion.object_required_velocity_6d`).
+        2. The object as a full 6-D VDC body in O: ``F*_O_r = Y_O θ̂_o [+ K_o (V_O_r - V_O)]``,
+           world-aligned ``F_o_r = [R f; R m]``.
+        3. ``f_d = W⁺ F_o_r [+ internal part of f_int]`` with the 6-D grasp map
+           (:func:`comanip.payload.grasp_map_blocks`) over the active grasps.
+        4. Per robot ``V_g_r = W_iᵀ V_o_r``, ``dV_g_r = W_iᵀ dV_o_r + (d/dt W_iᵀ) V_o_r``,
+           ``ζ_r``, ``dζ_r`` (exact, with the null-space posture velocity if redundant), then
+           the recursion loaded with ``f_d,i + Γ_i s_i`` (Γ_i 6×6).
+        5. Adaptation after the command, as in the 4-DoF step.
+        """
+        N, grav = self._N, self.gravity
+        X_o = np.asarray(m.X_o, dtype=float)
+        V_o = np.asarray(m.V_o, dtype=float)
+        X_d, V_d, A_d = self.trajectory.evaluate(t)
+        nominal = self._nominal
+        active = np.ones(N, dtype=bool) if nominal else self._active
+
+        # 1-2. object
+        V_o_r, dV_o_r = object_required_velocity_6d(X_d, V_d, A_d, X_o, V_o, self.lam)
+        obj = object_body_motion_6d(X_o, V_o, V_o_r, dV_o_r, grav)
+        B = self._offsets[-1]
+        Y_all = np.empty((B, 6, N_PARAMETERS))
+        e_all = np.empty((B, 6))
+        Y_all[0] = regressor(obj.dV_O_r, obj.V_O_r, obj.omega, obj.g_O)
+        e_all[0] = obj.V_O_r - obj.V_O
+        theta_used = self._theta_hat
+        F_O = Y_all[0] @ theta_used[0]
+        if self._K_diag is not None:
+            F_O = F_O + self._K_diag[0] * e_all[0]
+        F_o_r = object_world_wrench(obj.R_WO, F_O)
+
+        # 3. load distribution
+        W = grasp_map_blocks(self.payload, X_o)  # (N, 6, 6)
+        f_d = active_load_share(W, self._alpha, active, F_o_r)
+        if self.f_int is not None:
+            f_d += active_internal_part(W, active, self.f_int)
+        tip_load = f_d
+        if self._internal_force_gain > 0.0 and m.grasp_wrenches is not None:
+            f_meas = np.asarray(m.grasp_wrenches, dtype=float)
+            c = self._f_internal + self._internal_force_gain * (f_d - f_meas)
+            self._f_internal = active_internal_part(W, active, c)
+            tip_load = f_d + self._f_internal
+
+        # 4. grasps and robots
+        V_g_r = np.einsum("nji,j->ni", W, V_o_r)
+        dV_g_r = np.einsum("nji,j->ni", W, dV_o_r) + grasp_velocity_drift(
+            self.payload, X_o, V_o, V_o_r
+        )
+        object_side_error = np.einsum("nji,j->ni", W, V_o_r - V_o)
+        targets = grasp_poses(self.payload, X_o) if not nominal else None
+        s = np.empty((N, 6))
+        taus: list[FloatArray] = []
+        groups = []
+        for i, robot in enumerate(self.robots):
+            q = np.array(m.q[i], dtype=float)
+            z = np.array(m.zeta[i], dtype=float)
+            commanded = nominal or bool(self._commanded[i])
+            motion = chain_motion(robot, q, z)
+            J_i, dJ_i = task_jacobian_and_rate(motion, 6)
+            V_g = J_i @ z
+            if targets is not None and commanded and not self._active[i]:
+                # Open grasp, robot driven: position and orientation feedback on its own grasp
+                # at the measured object pose (as the 4-DoF step's _grasp_feedback).
+                v_t = W[i].T @ V_o
+                e, de = pose_error_and_rate(
+                    targets[i, :3],
+                    targets[i, 3:].reshape(3, 3),
+                    v_t[:3],
+                    v_t[3:],
+                    motion.poses.p_W[-1],
+                    motion.poses.R_W[-1],
+                    V_g[:3],
+                    V_g[3:],
+                )
+                V_g_r[i] += self.lam * e
+                dV_g_r[i] += self.lam * de
+            s[i] = V_g_r[i] - V_g
+            zeta_r, dzeta_r = self._robot_required_motion(
+                i, q, z, J_i, dJ_i, V_g_r[i], dV_g_r[i], t, commanded
+            )
+            tip = tip_load[i]
+            if self._Gamma6 is not None:
+                tip = tip + self._Gamma6[i] @ s[i]
+            rows = slice(self._offsets[i], self._offsets[i + 1])
+            K_b = None
+            if self._K_diag is not None:
+                K_b = np.array([np.diag(kd) for kd in self._K_diag[rows]])
+            rec = vdc_recursion(
+                robot,
+                q,
+                z,
+                zeta_r,
+                dzeta_r,
+                theta_used[rows],
+                tip,
+                K_bodies=K_b,
+                joint_damping=None if self._joint_damping is None else self._joint_damping[i],
+                gravity=grav,
+            )
+            u = rec.u
+            if self._redundant[i] and self.null_damping > 0.0:
+                u = u + self_motion_damping(
+                    rec.motion.J[: robot.n_bodies],
+                    theta_used[rows],
+                    J_i,
+                    zeta_r - z,
+                    self.null_damping,
+                )
+            tau = actuator_torques(robot, u) if commanded else np.zeros(robot.n_dof)
+            taus.append(tau)
+            assert rec.motion.V_r is not None
+            nb = robot.n_bodies
+            Y_all[rows] = rec.Y
+            e_all[rows] = rec.motion.V_r[:nb] - rec.motion.V[:nb]
+            groups.append(
+                _GroupStep(
+                    np.array([i], dtype=np.intp),
+                    q[None],
+                    z[None],
+                    zeta_r[None],
+                    dzeta_r[None],
+                    J_i[None],
+                    np.asarray(tip)[None],
+                    rec.F_cut[None],
+                    u[None],
+                )
+            )
+
+        # 5. adaptation after the command
+        if self.adapt:
+            s_theta = np.einsum("bij,bi->bj", Y_all, e_all)
+            if not nominal:
+                s_theta[self._frozen_rows] = 0.0
+            self._theta_hat = projected_step(
+                theta_used.ravel(), s_theta.ravel(), self._rho, self._bounds, self._period
+            ).reshape(theta_used.shape)
+            if self.adapt_time_step:
+                self._pending_update = (theta_used.copy(), s_theta.copy())
+        return self._finish_step(
+            t, m, theta_used, V_o_r, f_d, s, object_side_error, groups, nominal, taus
+        )
+
+    def _finish_step(
+        self,
+        t: float,
+        m: Measurement,
+        theta_used: FloatArray,
+        V_o_r: FloatArray,
+        f_d: FloatArray,
+        s: FloatArray,
+        object_side_error: FloatArray,
+        groups: list[_GroupStep],
+        nominal: bool,
+        taus: list[FloatArray],
+    ) -> Command:
+        """Record the 6-DoF step for the diagnostics (the 4-DoF step fills a kernel frame)."""
+        zetas = tuple(np.array(z, dtype=float) for z in m.zeta)
+        dzeta_est = None
+        if self._prev_zeta is not None and self._prev_t is not None and t > self._prev_t:
+            h = t - self._prev_t
+            dzeta_est = tuple((z - zp) / h for z, zp in zip(zetas, self._prev_zeta, strict=True))
+        self._prev_zeta = zetas
+        self._prev_t = float(t)
+        wrenches = None if m.grasp_wrenches is None else np.array(m.grasp_wrenches, dtype=float)
+        self._record = _StepRecord(
+            t=float(t),
+            theta_hat=theta_used,
+            V_o_r=V_o_r,
+            f_d=f_d,
+            s=s,
+            object_side_error=object_side_error,
+            groups=tuple(groups),
+            dzeta_estimate=dzeta_est,
+            grasp_wrenches=wrenches,
+            grasp_active=None if nominal else self._active.copy(),
+        )
+        return Command(tuple(taus))
+
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self, power_flows: bool = True) -> ControllerDiagnostics:
         """Diagnostics of the last step (computed on the first call after the step).
@@ -746,6 +1148,8 @@ class _VDCBase(MeasurementContract, GraspActivity):
         RuntimeError
             Before the first step.
         """
+        if self._k == 6:
+            return self._sixdof_diagnostics(power_flows)
         rec = self._last
         if rec is None:
             raise RuntimeError("diagnostics() needs a step first: call step(t, measurement)")
@@ -777,6 +1181,8 @@ class _VDCBase(MeasurementContract, GraspActivity):
     def step_details(self, i: int) -> dict[str, FloatArray]:
         """Robot i's arrays of the last step: q, zeta, zeta_r, dzeta_r, J_i, tip (the tip load
         f_d,i [+ Γ_i s_i]), F_cut (required cut forces, rows P, B_1..B_n, E), u, theta_hat."""
+        if self._k == 6:
+            return self._sixdof_details(i)
         rec = self._last
         if rec is None:
             raise RuntimeError("step_details() needs a step first: call step(t, measurement)")
@@ -839,6 +1245,90 @@ class _VDCBase(MeasurementContract, GraspActivity):
             flows[-1] = 0.0  # an open grasp is no cut: nothing flows through it
         return flows
 
+    # ------------------------------------------------------------------ 6-DoF records
+    def _sixdof_diagnostics(self, power_flows: bool) -> ControllerDiagnostics:
+        """:meth:`diagnostics` of the last 6-DoF step, from its :class:`_StepRecord`."""
+        rec = self._record
+        if rec is None:
+            raise RuntimeError("diagnostics() needs a step first: call step(t, measurement)")
+        cached = rec.diagnostics
+        if cached is not None and (not power_flows or rec.diagnostics_have_flows):
+            return cached
+        if power_flows:
+            flows = tuple(self._sixdof_power_flows(rec, i) for i in range(self._N))
+        else:
+            flows = tuple(np.zeros(0) for _ in range(self._N))
+        bodies = tuple(
+            rec.theta_hat[self._offsets[i] : self._offsets[i + 1]].copy() for i in range(self._N)
+        )
+        zeta_r = []
+        for i in range(self._N):
+            grp, j = rec.robot(i)
+            zeta_r.append(grp.zeta_r[j].copy())
+        rec.diagnostics = ControllerDiagnostics(
+            theta_hat_object=rec.theta_hat[0].copy(),
+            theta_hat_bodies=bodies,
+            V_o_r=rec.V_o_r.copy(),
+            f_d=rec.f_d.copy(),
+            s=rec.s.copy(),
+            power_flows=flows,
+            zeta_r=tuple(zeta_r),
+            t=rec.t,
+        )
+        rec.diagnostics_have_flows = power_flows
+        return rec.diagnostics
+
+    def _sixdof_details(self, i: int) -> dict[str, FloatArray]:
+        """:meth:`step_details` of the last 6-DoF step, from its :class:`_StepRecord`."""
+        rec = self._record
+        if rec is None:
+            raise RuntimeError("step_details() needs a step first: call step(t, measurement)")
+        grp, j = rec.robot(i)
+        return {
+            "q": grp.q[j].copy(),
+            "zeta": grp.zeta[j].copy(),
+            "zeta_r": grp.zeta_r[j].copy(),
+            "dzeta_r": grp.dzeta_r[j].copy(),
+            "J_i": grp.J_i[j].copy(),
+            "tip": np.array(grp.tip[j], dtype=float),
+            "F_cut": grp.F_cut[j].copy(),
+            "u": grp.u[j].copy(),
+            "theta_hat": rec.theta_hat[self._offsets[i] : self._offsets[i + 1]].copy(),
+        }
+
+    def _sixdof_power_flows(self, rec: _StepRecord, i: int) -> FloatArray:
+        robot = self.robots[i]
+        grp, j = rec.robot(i)
+        zeta, zeta_r = grp.zeta[j], grp.zeta_r[j]
+        motion = chain_motion(robot, grp.q[j], zeta, zeta_r, grp.dzeta_r[j])
+        nb = robot.n_bodies
+        dzeta = grp.dzeta_r[j] if rec.dzeta_estimate is None else rec.dzeta_estimate[i]
+        dV = motion.J @ dzeta + motion.dJ @ zeta
+        g_b = body_gravity(motion.poses.R_W[:nb], self.gravity)
+        Y_act = regressor(dV[:nb], motion.V[:nb], motion.V[:nb, 3:], g_b)
+        theta = rec.theta_hat[self._offsets[i] : self._offsets[i + 1]]
+        F_star = np.einsum("kij,kj->ki", Y_act, theta)
+        R_WE = motion.poses.R_W[-1]
+        if rec.grasp_wrenches is not None:
+            f_act = rec.grasp_wrenches[i]
+        else:
+            F0 = backward_recursion(robot, motion.poses, F_star, np.zeros(6))
+            u0 = generalized_forces(robot, F0)
+            f_act = np.linalg.lstsq(grp.J_i[j].T, grp.u[j] - u0, rcond=None)[0]
+        F_cut = backward_recursion(robot, motion.poses, F_star, tip_wrench(R_WE, f_act))
+        flows = cut_power_flows(
+            robot,
+            motion,
+            zeta,
+            zeta_r,
+            grp.F_cut[j] - F_cut,
+            rec.object_side_error[i],
+            grp.tip[j] - f_act,
+        )
+        if rec.grasp_active is not None and not rec.grasp_active[i]:
+            flows[-1] = 0.0  # an open grasp is no cut: nothing flows through it
+        return flows
+
 
 class PaperVDC(_VDCBase):
     """The adaptive VDC of Brahmi et al. 2013, corrected (DESIGN §5; module docstring).
@@ -881,6 +1371,9 @@ class PaperVDC(_VDCBase):
             K_object=None,
             K_bodies=None,
             joint_damping=None,
+            posture=settings.posture,
+            posture_gain=settings.posture_gain,
+            null_damping=settings.null_damping,
         )
 
 
@@ -921,4 +1414,7 @@ class ZhuVDC(_VDCBase):
             K_object=settings.K_object,
             K_bodies=settings.K_bodies,
             joint_damping=settings.joint_damping,
+            posture=settings.posture,
+            posture_gain=settings.posture_gain,
+            null_damping=settings.null_damping,
         )
