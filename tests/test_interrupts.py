@@ -20,7 +20,11 @@ _INTERRUPTED = re.compile(r"interrupted by (SIG\w+) at t = ([0-9.e+-]+) s \(step
 
 
 def _run_and_signal(out: Path, signum: int, after: float) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, "-m", "comanip", "run", "brahmi2013", "--out", str(out)]
+    # The Pinocchio backend's Python loop: a run long enough (about a minute) that the signal
+    # lands in it; the compiled one's fused loop finishes the 12 s in about a second (its
+    # stop handling is tested in tests/test_fused_loop.py).
+    cmd = [sys.executable, "-m", "comanip", "run", "brahmi2013", "--backend", "pinocchio"]
+    cmd += ["--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(after)
     proc.send_signal(signum)

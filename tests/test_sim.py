@@ -123,6 +123,7 @@ def test_zero_order_hold_and_substeps(monkeypatch: pytest.MonkeyPatch) -> None:
             "scenario.duration=0.01",
             "scenario.plant_step=0.00025",
             'scenario.integrator="semi_implicit_euler"',
+            'plant.engine="pinocchio"',  # the spied plant (the compiled one is the default)
         ),
         progress=False,
     )

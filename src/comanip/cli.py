@@ -726,7 +726,23 @@ def main(
         pass
     with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C while printing
         print(f"comanip: interrupted by {_signal_name(signum)}", file=err)
-    return exit_code_of(signum)
+    code = exit_code_of(signum)
+    if argv is None and stdout is None and stderr is None:
+        _exit_now(code)
+    return code
+
+
+def _exit_now(code: int) -> NoReturn:
+    """End the command-line process with ``code`` at once (everything was saved and reported).
+
+    A Ctrl-C that lands while a C extension runs Python code during its import (numba's, in
+    the first second or two of a run) leaves CPython's "unhandled KeyboardInterrupt" flag set
+    even though :func:`main` caught the interrupt; a normal exit then kills the process with
+    SIGINT (status -2) instead of exiting 130. ``os._exit`` after flushing skips that."""
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+        sys.stderr.flush()
+    os._exit(code)
 
 
 _SIGINT = 2  # signal.SIGINT on every platform Python supports (no import of signal needed)
