@@ -19,27 +19,62 @@ __all__ = ["Recorder"]
 FloatArray = NDArray[np.float64]
 
 CHUNK_ROWS = 1024
-"""Rows per chunk: about 1.5 KB × 1024 of memory per chunk of every series for the reference
-scenario, and few enough chunks that the final concatenation is cheap."""
+"""Default rows per chunk: about 1.5 KB × 1024 of memory per chunk of every series for the
+reference scenario, and few enough chunks that the final concatenation is cheap. A chunk is
+allocated uninitialised (the memory is committed as rows are written), so
+:func:`comanip.sim.simulate` asks for chunks as long as a run's record (up to a cap): a run's
+series are then single chunks, handed out by :meth:`Recorder.pop` without a copy."""
 
 
 class _Series:
-    """One named series: a list of (CHUNK_ROWS, *shape) chunks."""
+    """One named series: a list of (chunk_rows, *shape) chunks; rows below ``filled`` hold
+    their value or NaN, the rest is uninitialised memory (NaN is written into a gap only when
+    a later row is written or the series is taken, so each entry is written once)."""
 
-    __slots__ = ("chunks", "shape")
+    __slots__ = ("chunks", "filled", "shape")
 
     def __init__(self, shape: tuple[int, ...]) -> None:
         self.shape = shape
         self.chunks: list[FloatArray] = []
+        self.filled = 0
+
+    def _reach(self, end: int, chunk_rows: int) -> None:
+        """Chunks up to row ``end`` (excluded) exist and rows below ``end`` are defined (NaN
+        where nothing was written)."""
+        while len(self.chunks) * chunk_rows < end:
+            self.chunks.append(np.empty((chunk_rows, *self.shape)))
+        while self.filled < end:
+            c, r = divmod(self.filled, chunk_rows)
+            n = min(chunk_rows - r, end - self.filled)
+            self.chunks[c][r : r + n] = np.nan
+            self.filled += n
 
     def put(self, row: int, value: FloatArray, chunk_rows: int) -> None:
+        self._reach(row, chunk_rows)
         c, r = divmod(row, chunk_rows)
-        while len(self.chunks) <= c:
-            self.chunks.append(np.full((chunk_rows, *self.shape), np.nan))
+        if c >= len(self.chunks):
+            self.chunks.append(np.empty((chunk_rows, *self.shape)))
         self.chunks[c][r] = value
+        self.filled = max(self.filled, row + 1)
 
-    def take(self, rows: int, chunk_rows: int) -> FloatArray:
-        out = np.full((rows, *self.shape), np.nan)
+    def put_rows(self, row: int, values: FloatArray, chunk_rows: int) -> None:
+        self._reach(row, chunk_rows)
+        done = 0
+        while done < len(values):
+            chunk, r = divmod(row + done, chunk_rows)
+            if chunk >= len(self.chunks):
+                self.chunks.append(np.empty((chunk_rows, *self.shape)))
+            n = min(chunk_rows - r, len(values) - done)
+            self.chunks[chunk][r : r + n] = values[done : done + n]
+            done += n
+        self.filled = max(self.filled, row + len(values))
+
+    def take(self, rows: int, chunk_rows: int, *, view: bool = False) -> FloatArray:
+        """The first ``rows`` rows: a copy, or (``view``, one chunk) a view into the chunk."""
+        self._reach(rows, chunk_rows)
+        if view and len(self.chunks) == 1:
+            return self.chunks[0][:rows]
+        out = np.empty((rows, *self.shape))
         for c, chunk in enumerate(self.chunks):
             lo = c * chunk_rows
             if lo >= rows:
@@ -86,15 +121,7 @@ class Recorder:
         if series is None:
             series = _Series(v.shape[1:])
             self._series[name] = series
-        c = self.chunk_rows
-        done = 0
-        while done < len(v):
-            chunk, r = divmod(row + done, c)
-            while len(series.chunks) <= chunk:
-                series.chunks.append(np.full((c, *series.shape), np.nan))
-            n = min(c - r, len(v) - done)
-            series.chunks[chunk][r : r + n] = v[done : done + n]
-            done += n
+        series.put_rows(row, v, self.chunk_rows)
 
     def close_row(self, row: int) -> None:
         """Mark rows up to ``row`` as recorded."""
@@ -110,9 +137,11 @@ class Recorder:
     def pop(self, name: str, shape: tuple[int, ...]) -> FloatArray:
         """:meth:`get`, releasing the series' chunks (assembling a long run's result then needs
         the memory of one series more, not of the whole record twice)."""
-        out = self.get(name, shape)
-        self._series.pop(name, None)
-        return out
+        series = self._series.pop(name, None)
+        if series is None:
+            return np.full((self.rows, *shape), np.nan)
+        # the series leaves the recorder: its only chunk can be handed out without a copy
+        return series.take(self.rows, self.chunk_rows, view=True)
 
     @property
     def nbytes(self) -> int:

@@ -365,6 +365,10 @@ class _RunStoppedError(Exception):
         self.outcome = outcome
 
 
+RECORD_CHUNK_CAP = 16384
+"""Most rows per recorder chunk (about 25 MB of the reference scenario's series per chunk)."""
+
+
 class _RecordRows:
     """Control step → row of the recorded steps (every n-th, and the last), by arithmetic: no
     table proportional to the run's length."""
@@ -475,7 +479,10 @@ def simulate(
     method = settings.integrator
     n_steps = settings.n_steps
     row_of = _RecordRows(n_steps, settings.record_every)
-    rec = Recorder()
+    # chunks as long as the record (+ a stopping sample's spare row), up to a cap: the series
+    # of a run up to that length are then one chunk each, handed to the result without a copy
+    # (chunks are allocated uninitialised: memory is committed as the rows are written)
+    rec = Recorder(chunk_rows=min(row_of.last_row + 2, RECORD_CHUNK_CAP))
     sensors = sensors if sensors is not None else Sensors()
     sensors.reset()
     if actuators is not None:
