@@ -20,7 +20,9 @@ NUMBA_CACHE_DIR: the first ``controller_advance`` call), wall and CPU seconds.
 ``--baseline-kernels FILE`` times another version of ``comanip/control/_kernels.py`` (e.g.
 main's, copied to /tmp: ``git show main:src/comanip/control/_kernels.py > /tmp/k/old_k.py``)
 side by side in the same run, imported from that file as a module, with its own packing.
-``--kernel-only`` prints the in-kernel figures alone.
+``--kernel-only`` prints the in-kernel figures alone. With a baseline, both versions are also
+timed interleaved (the minimum over rounds that alternate them: CPU time, the figure to
+compare on a loaded machine).
 
 The measurement is a consistent state at rest on the start pose with small random velocities;
 the step's cost does not depend on the values. Not a test: run
@@ -252,6 +254,38 @@ def cold_compile(path: str | None) -> tuple[float, float]:
     return float(wall), float(cpu)
 
 
+def interleaved(
+    sizes: tuple[int, ...], versions: list[tuple[str, str | None]], rounds: int = 30
+) -> None:
+    """CPU µs per in-kernel step of each version, the minimum over ``rounds`` rounds that
+    alternate the versions (on a loaded machine the separate best-of-5 figures drift with the
+    load between them; the minimum of interleaved short runs compares like with like)."""
+    setups = []
+    for _, path in versions:
+        kernels = kernel_module(path)
+        loop = advance_loop(kernels)
+        setups.append([(kernels, loop, *packed_paper(kernels, n)) for n in sizes])
+    best = np.full((len(versions), len(sizes)), np.inf)
+    for _ in range(rounds):
+        for j, n in enumerate(sizes):
+            for v, per_size in enumerate(setups):
+                kernels, loop, p, theta0, f_internal = per_size[j]
+                steps = max(200, 4000 // n)
+                theta = theta0.copy()
+                c0 = time.thread_time()
+                status = loop(steps, p.layout, p.ib, p.fb, p.frame_buffers[0], theta, f_internal)
+                best[v, j] = min(best[v, j], (time.thread_time() - c0) / steps * 1e6)
+                assert status == kernels.OK
+    print(f"interleaved, CPU µs per step, min of {rounds} rounds (load {os.getloadavg()[0]:.2f}):")
+    print(f"{'N':>4s}" + "".join(f"{label[:28]:>30s}" for label, _ in versions))
+    for j, n in enumerate(sizes):
+        print(f"{n:4d}" + "".join(f"{best[v, j]:30.2f}" for v in range(len(versions))))
+    if len(sizes) >= 2:
+        for v, (label, _) in enumerate(versions):
+            a, b, _ = linear_fit(sizes, list(best[v]))
+            print(f"  {label}: a + b N with a = {a:.2f} µs, b = {b:.3f} µs")
+
+
 def kernel_report(sizes: tuple[int, ...], baseline: str | None) -> None:
     """The in-kernel step times against N (this tree, and ``baseline`` beside it), their fits,
     and the cold compile times, with the load average beside each."""
@@ -271,6 +305,8 @@ def kernel_report(sizes: tuple[int, ...], baseline: str | None) -> None:
             for what, col in (("wall", 1), ("CPU", 2)):
                 a, b, r2 = linear_fit(sizes, [row[col] for row in rows])
                 print(f"  {what}: a + b N with a = {a:.2f} µs, b = {b:.3f} µs, R² = {r2:.4f}")
+    if baseline is not None:
+        interleaved(sizes, versions)
     print("controller kernels' cold compile (child, empty NUMBA_CACHE_DIR, first call):")
     for label, path in versions:
         wall, cpu = cold_compile(path)

@@ -1,24 +1,289 @@
 """Wall time of the fused compiled loop on the 12 s reference run (brahmi2013, ``paper``, the
-compiled plant), and how much of it is Python around the kernel (desired motion, noise draws,
-recording, hand-overs).
+compiled plant, every step recorded as ``make run`` records it), split into its parts:
 
-    python bench/bench_fused_loop.py [--repeats 3] [--set KEY=VALUE ...]
+* the kernel ``fused_segment`` (wall and CPU time) and the Python around it (desired-motion
+  grid, noise draws, recording, result assembly, hand-overs);
+* inside the kernel, per control step: the compiled plant's RK4 step (``plant_advance`` from
+  the start state, 1000 steps), the controller step (``controller_advance`` called from an
+  ``@njit`` loop, bench/bench_controller.py's measurement) and the rest, the loop's own work
+  (kernel CPU time per step minus the two);
+* ``--scaling N ...``: the same split against N (the four_robots circle layout, 1 s runs,
+  CPU time): kernel µs per step, the Python around it per run (ms), and the fits
+  ``a + b·N`` of the kernel and of the loop's own work (kernel minus plant minus controller);
+* ``--profile``: the Python functions around the kernel by cProfile (one 12 s run);
+* ``--cold``: the first run in a child process with an empty NUMBA_CACHE_DIR (the numba
+  compile of every kernel the run calls), wall and CPU seconds.
 
-The kernel's own time is measured by wrapping ``fused_segment``; the rest of ``simulate`` is
-the Python share. The load average is printed beside (these machines vary up to 3x).
+``--baseline-src DIR`` measures another source tree (e.g. a worktree of main: ``--baseline-src
+/work/main/src``) in the same run, in a child process with DIR first on PYTHONPATH, before
+and after this tree's measurement, and prints the ratios. The load average is printed beside
+every figure (these machines vary up to 3x).
+
+    python bench/bench_fused_loop.py [--repeats 3] [--baseline-src DIR] [--scaling 2 8 32]
+                                     [--profile] [--cold] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
-from comanip import fused_loop
+import numpy as np
+
+BENCH = Path(__file__).resolve().parent
+CONTROL_STEPS = 12000
+
+
+def _timed_kernel() -> list[float]:
+    """Wrap comanip.fused_loop.fused_segment to sum its wall and CPU time; returns the sums."""
+    from comanip import fused_loop
+
+    kernel = fused_loop.fused_segment
+    spent = [0.0, 0.0]
+
+    def timed(*args: Any) -> Any:
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = kernel(*args)
+        spent[0] += time.perf_counter() - t0
+        spent[1] += time.process_time() - c0
+        return out
+
+    fused_loop.fused_segment = timed  # type: ignore[assignment]
+    return spent
+
+
+def plant_us(built: Any, n_steps: int = 1000) -> float:
+    """Best-of-5 CPU µs per plant RK4 step (plant_advance) from the run's start state."""
+    from comanip.compiled import _kernels as pk
+
+    plant = built.plant
+    y0 = plant._pack(built.initial_state)
+    n = plant.n_robots
+    U = np.zeros((n, int(max(plant._nd))))
+    att = np.ones(n, dtype=np.int64)
+    F0 = np.zeros((n, pk.K))
+    best = np.inf
+    for _ in range(5):
+        y = y0.copy()
+        c0 = time.process_time()
+        st, done, _ = pk.plant_advance(
+            plant.kernel_params, plant.kernel_workspace, y, U, att, 1e-3, n_steps, pk.RK4, F0
+        )
+        best = min(best, (time.process_time() - c0) / n_steps * 1e6)
+        assert st == pk.OK and done == n_steps, (st, done)
+    return float(best)
+
+
+def controller_us(n: int) -> float:
+    """CPU µs per in-kernel controller_advance step on bench_controller's system(n)."""
+    sys.path.insert(0, str(BENCH))
+    from bench_controller import advance_loop, in_kernel_us, kernel_module
+
+    kernels = kernel_module(None)
+    return in_kernel_us(kernels, advance_loop(kernels), n)[1]
+
+
+def reference(repeats: int, controller: str, overrides: list[str]) -> dict[str, Any]:
+    """The 12 s run's figures (best of ``repeats``) with the comanip on sys.path."""
+    from comanip.scenario import load_scenario, with_controller
+    from comanip.scenario.build import build
+    from comanip.scenario.run import run_on_plant
+
+    scenario, _ = with_controller(
+        load_scenario("brahmi2013", ["plant.engine=compiled", *overrides]), controller
+    )
+    built = build(scenario)
+    spent = _timed_kernel()
+    run_on_plant(built, built.plant, built.initial_state)  # compile / load the cache
+    runs = []
+    for _ in range(repeats):
+        spent[0] = spent[1] = 0.0
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = run_on_plant(built, built.plant, built.initial_state)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        assert result.meta["loop"] == "compiled", result.meta["loop_reason"]
+        runs.append(
+            {"wall": wall, "cpu": cpu, "kernel": spent[0], "kernel_cpu": spent[1], "load": load,
+             "python": wall - spent[0], "python_cpu": cpu - spent[1], "message": result.message}
+        )  # fmt: skip
+    best = min(runs, key=lambda r: r["wall"])
+    steps = len(result.t) - 1
+    plant = plant_us(built)
+    ctl = controller_us(2) if controller == "paper" else float("nan")
+    kernel_step = min(r["kernel_cpu"] for r in runs) / steps * 1e6
+    return {
+        "runs": runs,
+        "best": best,
+        "python_best": min(r["python"] for r in runs),
+        "python_cpu_best": min(r["python_cpu"] for r in runs),
+        "kernel_us": kernel_step,
+        "plant_us": plant,
+        "controller_us": ctl,
+        "loop_us": kernel_step - plant - ctl,
+        "load": os.getloadavg()[0],
+    }
+
+
+def four_robots(n: int, duration: float) -> Any:
+    """The four_robots scenario with n robots on its circle (bench_backend's layout)."""
+    import comanip.scenarios
+    from comanip.scenario import build, load_scenario
+
+    text = (Path(comanip.scenarios.__file__).parent / "four_robots.toml").read_text()
+    robot = '[[robots]]\npreset = "li_ge_wang_2008"\nheading = 1.5707963267948966\n\n'
+    head, rest = text.split("[[robots]]", 1)
+    rest = rest[rest.index("[payload]") :]
+    body = rest.replace("n = 4, radius = 0.5", f"n = {n}, radius = {0.5 * max(1.0, n / 4):g}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"n{n}.toml"
+        path.write_text(head + robot * n + body)
+        return build(
+            load_scenario(path, [f"scenario.duration={duration}", 'plant.engine="compiled"'])
+        )
+
+
+def scaling(sizes: list[int], duration: float = 1.0) -> list[dict[str, float]]:
+    """Kernel CPU µs per step, Python around it (CPU ms per run), plant and controller µs per
+    step against N (best of 3 runs)."""
+    from comanip.scenario.run import run_on_plant
+
+    spent = _timed_kernel()
+    rows = []
+    for n in sizes:
+        built = four_robots(n, duration)
+        run_on_plant(built, built.plant, built.initial_state)
+        best: tuple[float, float] | None = None
+        for _ in range(3):
+            spent[1] = 0.0
+            c0 = time.process_time()
+            r = run_on_plant(built, built.plant, built.initial_state)
+            total = time.process_time() - c0
+            steps = len(r.t) - 1
+            cand = (spent[1] / steps * 1e6, (total - spent[1]) * 1e3)
+            best = cand if best is None or cand[0] < best[0] else best
+        assert best is not None
+        plant, ctl = plant_us(built), controller_us(n)
+        rows.append({"N": n, "kernel_us": best[0], "python_ms": best[1], "plant_us": plant,
+                     "controller_us": ctl, "loop_us": best[0] - plant - ctl,
+                     "load": os.getloadavg()[0]})  # fmt: skip
+    return rows
+
+
+def profile(controller: str) -> None:
+    """cProfile of one 12 s run: the top functions by own time (the kernel among them)."""
+    import cProfile
+    import pstats
+
+    from comanip.scenario import load_scenario, with_controller
+    from comanip.scenario.build import build
+    from comanip.scenario.run import run_on_plant
+
+    scenario, _ = with_controller(
+        load_scenario("brahmi2013", ["plant.engine=compiled"]), controller
+    )
+    built = build(scenario)
+    run_on_plant(built, built.plant, built.initial_state)
+    prof = cProfile.Profile()
+    prof.enable()
+    run_on_plant(built, built.plant, built.initial_state)
+    prof.disable()
+    pstats.Stats(prof).sort_stats("tottime").print_stats(20)
+
+
+COLD = """
+import time
+c0, t0 = time.process_time(), time.perf_counter()
 from comanip.scenario import load_scenario, with_controller
 from comanip.scenario.build import build
 from comanip.scenario.run import run_on_plant
+s, _ = with_controller(load_scenario("brahmi2013", ["plant.engine=compiled",
+                                                    "scenario.duration=0.01"]), "paper")
+b = build(s)
+r = run_on_plant(b, b.plant, b.initial_state)
+assert r.meta["loop"] == "compiled"
+print(time.perf_counter() - t0, time.process_time() - c0)
+"""
+
+
+def cold(src: str | None) -> tuple[float, float]:
+    """(wall, CPU) s of a first short run in a child with an empty numba cache."""
+    env = dict(os.environ)
+    if src is not None:
+        env["PYTHONPATH"] = src
+    with tempfile.TemporaryDirectory() as empty:
+        env["NUMBA_CACHE_DIR"] = empty
+        out = subprocess.run(
+            [sys.executable, "-c", COLD], env=env, check=True, capture_output=True, text=True
+        ).stdout.split()
+    return float(out[-2]), float(out[-1])
+
+
+def child(src: str, args: argparse.Namespace) -> dict[str, Any]:
+    """This script's --json measurement of the tree ``src``, in a child process."""
+    cmd = [sys.executable, __file__, "--json", "--repeats", str(args.repeats)]
+    cmd += ["--controller", args.controller, *[f"--set={s}" for s in args.set]]
+    if args.scaling:
+        cmd += ["--scaling", *map(str, args.scaling)]
+    proc = subprocess.run(
+        cmd, env=dict(os.environ, PYTHONPATH=src), check=True, capture_output=True, text=True
+    )
+    result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return result
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {"reference": reference(args.repeats, args.controller, args.set)}
+    if args.scaling:
+        out["scaling"] = scaling(args.scaling)
+    return out
+
+
+def fit(ns: list[float], us: list[float]) -> tuple[float, float]:
+    b, a = np.polyfit(np.asarray(ns, dtype=float), np.asarray(us), 1)
+    return float(a), float(b)
+
+
+def report(label: str, m: dict[str, Any]) -> None:
+    r = m["reference"]
+    b = r["best"]
+    print(f"{label}:")
+    for run in r["runs"]:
+        print(
+            f"  {run['wall']:.3f} s, CPU {run['cpu']:.3f} s ({run['message']}): kernel "
+            f"{run['kernel']:.3f} s (CPU {run['kernel_cpu']:.3f} s), Python around it "
+            f"{run['python']:.3f} s (CPU {run['python_cpu']:.3f} s); load {run['load']:.2f}"
+        )
+    print(
+        f"  best {b['wall']:.3f} s, Python around the kernel at best {r['python_best'] * 1e3:.1f}"
+        f" ms (CPU {r['python_cpu_best'] * 1e3:.1f} ms); per control step (CPU): kernel "
+        f"{r['kernel_us']:.2f} µs = plant "
+        f"{r['plant_us']:.2f} + controller {r['controller_us']:.2f} + the loop's own "
+        f"{r['loop_us']:.2f} (load {r['load']:.2f})"
+    )
+    rows = m.get("scaling")
+    if rows:
+        print(
+            f"  {'N':>3} {'kernel µs':>10} {'plant':>8} {'ctrl':>8} {'loop':>8} {'Python ms':>10}"
+        )
+        for row in rows:
+            print(
+                f"  {row['N']:3d} {row['kernel_us']:10.1f} {row['plant_us']:8.1f} "
+                f"{row['controller_us']:8.1f} {row['loop_us']:8.1f} {row['python_ms']:10.1f}"
+                f"   (load {row['load']:.2f})"
+            )
+        if len(rows) >= 2:
+            ns = [row["N"] for row in rows]
+            for key in ("kernel_us", "plant_us", "controller_us", "loop_us", "python_ms"):
+                a, slope = fit(ns, [row[key] for row in rows])
+                print(f"  fit {key}: {a:.2f} + {slope:.3f}·N")
 
 
 def main() -> None:
@@ -26,35 +291,45 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--controller", default="paper")
     ap.add_argument("--set", action="append", default=[], help="scenario overrides")
-    a = ap.parse_args()
-    overrides = ["plant.engine=compiled", *a.set]
-    scenario, _ = with_controller(load_scenario("brahmi2013", overrides), a.controller)
-    built = build(scenario)
-    kernel = fused_loop.fused_segment
-    spent = [0.0]
-
-    def timed(*args: Any) -> Any:
-        t0 = time.perf_counter()
-        out = kernel(*args)
-        spent[0] += time.perf_counter() - t0
-        return out
-
-    fused_loop.fused_segment = timed  # type: ignore[assignment]
-    run_on_plant(built, built.plant, built.initial_state)  # compile / load the cache
-    print(f"brahmi2013 [{a.controller}] {scenario.scenario.duration} s, overrides {a.set}")
-    best = None
-    for _ in range(a.repeats):
-        spent[0] = 0.0
-        load = os.getloadavg()[0]
-        t0 = time.perf_counter()
-        result = run_on_plant(built, built.plant, built.initial_state)
-        wall = time.perf_counter() - t0
+    ap.add_argument("--baseline-src", help="another tree's src/ to measure beside this one")
+    ap.add_argument("--scaling", type=int, nargs="*", default=[], help="N values (1 s runs)")
+    ap.add_argument("--profile", action="store_true", help="cProfile of one 12 s run")
+    ap.add_argument("--cold", action="store_true", help="first run with an empty numba cache")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.json:
+        print(json.dumps(measure(args)))
+        return
+    if args.profile:
+        profile(args.controller)
+        return
+    print(f"brahmi2013 [{args.controller}] 12 s, overrides {args.set}")
+    base = child(args.baseline_src, args) if args.baseline_src else None
+    here = measure(args)
+    if args.baseline_src:
+        base2 = child(args.baseline_src, args)  # after this tree's: the load may drift
+        keep = min((base, base2), key=lambda m: m["reference"]["best"]["wall"])  # type: ignore[index]
+        report(f"baseline {args.baseline_src} (best of the runs before and after)", keep)
+    report("this tree", here)
+    if args.baseline_src:
+        rb, rh = keep["reference"], here["reference"]
         print(
-            f"  {wall:.3f} s ({result.meta['loop']}, {result.message}): kernel {spent[0]:.3f} s, "
-            f"Python around it {wall - spent[0]:.3f} s; load average {load:.2f}"
+            f"ratio baseline / this tree: wall {rb['best']['wall'] / rh['best']['wall']:.2f}x, "
+            f"kernel/step {rb['kernel_us'] / rh['kernel_us']:.2f}x, Python around "
+            f"{rb['python_best'] / rh['python_best']:.2f}x (CPU "
+            f"{rb['python_cpu_best'] / rh['python_cpu_best']:.2f}x), loop's own "
+            f"{rb['loop_us']:.2f} -> {rh['loop_us']:.2f} µs, controller "
+            f"{rb['controller_us']:.2f} -> {rh['controller_us']:.2f} µs"
         )
-        best = wall if best is None else min(best, wall)
-    print(f"best {best:.3f} s")
+    if args.cold:
+        for label, src in (("this tree", None), ("baseline", args.baseline_src)):
+            if label == "baseline" and src is None:
+                continue
+            wall, cpu = cold(src)
+            print(
+                f"cold first run ({label}, empty NUMBA_CACHE_DIR): {wall:.1f} s wall, "
+                f"{cpu:.1f} s CPU (load {os.getloadavg()[0]:.2f})"
+            )
 
 
 if __name__ == "__main__":
