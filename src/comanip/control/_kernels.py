@@ -18,7 +18,8 @@ which stay as the oracles the tests compare against (tests/test_control_kernels.
 * the 4-DoF grasp kinematics and load distribution (:mod:`comanip.payload`: grasp-map blocks,
   the weighted right inverse ``Λ W^T (W Λ W^T)^{-1}`` of eq. 8 over the active grasps, the
   equal-sharing internal part; :mod:`comanip.control.reconfig`);
-* the projected adaptation (:func:`comanip.adaptation.projected_step`).
+* the projected adaptation (:func:`comanip.adaptation.projected_step`), body by body in the
+  regressor's pass (its ``Y^T (V_r - V)`` still in cache).
 
 Why the kernels look the way they do (issue 12: a step of a few µs, a compile of seconds).
 Every function takes the flat buffers themselves -- the layout table ``lay`` (int64, one row
@@ -438,7 +439,7 @@ def pack_safe_stop(
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _ut(
     b: FloatArray,
     oR: int,
@@ -467,7 +468,7 @@ def _ut(
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _u(
     b: FloatArray,
     oR: int,
@@ -577,7 +578,7 @@ def _sym_eig_extremes(W: FloatArray, oA: int, oM: int) -> tuple[float, float]:  
     return hi, lo
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _wrap(a: float) -> float:  # pragma: no cover
     """comanip.spatial.wrap_angle: to [-π, π)."""
     w = (a + np.pi) % (2.0 * np.pi) - np.pi
@@ -1437,7 +1438,8 @@ def controller_advance(
       ``flags[FLAG_NOMINAL]``, ``flags[FLAG_F_MEAS]``; ``theta`` (B, 13) the estimates θ̂_k,
       ``f_internal`` (N, 4) the internal-wrench feedback's state;
     * out: the frame's ``tau`` (flat, dof layout) and every other frame field
-      (``theta_used`` the estimates the command used); ``theta`` holds θ̂_{k+1} =
+      (``theta_used`` the estimates the command used, θ̂_k: a caller that must undo an OK
+      step restores ``theta`` from it); ``theta`` holds θ̂_{k+1} =
       ``clip(θ̂_k + T ρ Y^T (V_r - V))`` (if adapting); ``f_internal`` updated;
     * returns OK, or SINGULAR (the robot in ib ``info``) / NOT_FINITE (the flat index of the
       first non-finite entry of ``s_theta`` in ``info``): ``theta`` and ``f_internal`` are then
@@ -1537,26 +1539,39 @@ def controller_advance(
                 worst, worst_cond = i, cw
         g0, g1, g2, g3, dg0, dg1, dg2, dg3 = _grasp_targets(lay, ib, fb, fr, i, lam, free)
         _required(lay, ib, fb, fr, i, g0, g1, g2, g3, dg0, dg1, dg2, dg3)
-    # every body's F* = Y θ̂ [+ K (V_r - V)] and s_θ = Y^T (V_r - V)
+    # every body's F* = Y θ̂ [+ K (V_r - V)] and s_θ = Y^T (V_r - V), and in the same pass
+    # (step 6, the adaptation after the command: the command uses θ̂_k, kept in theta_used)
+    # θ̂_{k+1} = clip(θ̂_k + T ρ s_θ) (adaptation.projected_step); a non-finite s_θ puts the
+    # bodies already updated back
     B = theta.shape[0]
-    obr = lay[I_BODY_ROW, 0]
+    obr, ofz = lay[I_BODY_ROW, 0], lay[I_FROZEN, 0]
+    oused, orho, olo, oup = lay[R_THETA_USED, 0], lay[F_RHO, 0], lay[F_LOWER, 0], lay[F_UPPER, 0]
+    if obr < 0 or ofz < 0 or oused < 0 or orho < 0 or olo < 0 or oup < 0:
+        return NOT_FINITE  # offsets are never negative: tells LLVM (module docstring)
+    dt = fb[osc + S_PERIOD]
+    update = adapt and worst < 0  # a singular step changes no estimate
     for b in range(B):
         _regress(lay, fb, fr, theta, b, ib[obr + b], grav, adapt, use_K)
+        # assignment, not a product: a robot not commanded may carry NaN
+        frozen = adapt and not nominal and ib[ofz + b] != 0
+        for a in range(N_PARAMETERS):
+            k = N_PARAMETERS * b + a
+            if frozen:
+                fr[oSt + k] = 0.0
+            th = theta[b, a]
+            fr[oused + k] = th
+            if update:
+                sv = fr[oSt + k]
+                if not np.isfinite(sv):
+                    for kk in range(k):
+                        theta[kk // N_PARAMETERS, kk % N_PARAMETERS] = fr[oused + kk]
+                    ib[lay[I_INFO, 0]] = k
+                    return NOT_FINITE
+                v = th + dt * fb[orho + k] * sv
+                theta[b, a] = min(max(v, fb[olo + k]), fb[oup + k])
     if worst >= 0:
         ib[lay[I_INFO, 0]] = worst
         return SINGULAR
-    if adapt:
-        if not nominal:
-            # assignment, not a product: a robot not commanded may carry NaN
-            ofz = lay[I_FROZEN, 0]
-            for b in range(B):
-                if ib[ofz + b]:
-                    for a in range(N_PARAMETERS):
-                        fr[oSt + N_PARAMETERS * b + a] = 0.0
-        for k in range(B * N_PARAMETERS):
-            if not np.isfinite(fr[oSt + k]):
-                ib[lay[I_INFO, 0]] = k
-                return NOT_FINITE
 
     # 2-3. object wrench world-aligned (roll/pitch rows dropped), f_d = W⁺ F_o_r + f_int
     F0 = c * fr[oFs] - s_ * fr[oFs + 1]
@@ -1616,21 +1631,6 @@ def controller_advance(
         if not (nominal or ib[ocmd + i] != 0):
             for d in range(ib[ods + i], ib[ods + i + 1]):
                 fr[otau + d] = 0.0
-
-    # 6. adaptation after the command: θ̂_{k+1} = clip(θ̂_k + T ρ s_θ) (adaptation.projected_step)
-    oused = lay[R_THETA_USED, 0]
-    orho, olo, oup = lay[F_RHO, 0], lay[F_LOWER, 0], lay[F_UPPER, 0]
-    if oused < 0 or orho < 0 or olo < 0 or oup < 0:
-        return NOT_FINITE  # offsets are never negative: tells LLVM (module docstring)
-    dt = fb[osc + S_PERIOD]
-    for b in range(B):
-        for a in range(N_PARAMETERS):
-            k = N_PARAMETERS * b + a
-            th = theta[b, a]
-            fr[oused + k] = th
-            if adapt:
-                v = th + dt * fb[orho + k] * fr[oSt + k]
-                theta[b, a] = min(max(v, fb[olo + k]), fb[oup + k])
     return OK
 
 
