@@ -270,7 +270,6 @@ def fused_segment(
     y_save = np.empty(size)
     y_new = np.empty(size)
     meas = np.empty(size)
-    theta_save = np.empty_like(theta)
     fint_save = np.empty_like(f_internal)
     res = np.empty((N, pk.K))
     F0 = np.zeros((N, pk.K))
@@ -322,11 +321,16 @@ def fused_segment(
                     worst = r
             if not worst <= max_residual:
                 return HANDOVER, j, last, has_f_meas, t
+        # what an undo needs (element loops: a slice is an array struct with a reference
+        # count to update); θ̂_k needs no copy: the controller leaves it in the frame's
+        # theta_used when it returns OK, and does not touch it otherwise
         for a in range(size):
             y_save[a] = y[a]
-        theta_save[:, :] = theta
-        fint_save[:, :] = f_internal
-        bs_save[:] = buffer_state
+        for i in range(N):
+            for a in range(pk.K):
+                fint_save[i, a] = f_internal[i, a]
+        for a in range(N_BS):
+            bs_save[a] = buffer_state[a]
         # y_k = Sensors.observe: the delay (one sample per instant: a second reading at the
         # same time replaces the first), the biases, the force sensor, the noise
         hist_slot = -1
@@ -395,6 +399,7 @@ def fused_segment(
             ck.pd_step(lay, ib, fb, fr)
             status = ck.OK
         undo = status != ck.OK
+        restore_theta = kind == KIND_VDC and not undo  # θ̂ was updated: θ̂_k is theta_used
         # guard(c_k), then Actuators.apply: the saturation, the torque delay, the friction
         tau_o = lay[ck.R_TAU, 0]
         if not undo:
@@ -440,8 +445,7 @@ def fused_segment(
                     friction[a] = -viscous[a] * friction[a] - coulomb[a] * tanh_out[a]
                     tau[a] = tau[a] + friction[a]
         if undo:
-            theta[:, :] = theta_save
-            f_internal[:, :] = fint_save
+            _restore(theta, f_internal, fint_save, fr, lay[ck.R_THETA_USED, 0], restore_theta)
             _undo_buffers(buffer_state, bs_save, history, history_t, hist_slot, hist_row,
                           hist_t_saved, pending, pend_slot, pend_row)  # fmt: skip
             return HANDOVER, j, last, has_f_meas, t
@@ -450,8 +454,11 @@ def fused_segment(
         row = k // record_every - row0
         if rec:
             out_t[row] = t
-            out_y[row, :] = y
-            out_res[row, :, :] = res
+            for a in range(size):
+                out_y[row, a] = y[a]
+            for i in range(N):
+                for a in range(pk.K):
+                    out_res[row, i, a] = res[i, a]
             for a in range(nz):
                 out_tau[row, a] = tau[a]
                 out_cmd[row, a] = fr[tau_o + a]
@@ -486,10 +493,13 @@ def fused_segment(
             if st != pk.OK:
                 bad = True
                 break
-            y[:] = y_new
+            for a in range(size):
+                y[a] = y_new[a]
             t_step = t_step + h
             if sub == 0 and rec:
-                out_F[row, :, :] = F0
+                for i in range(N):
+                    for a in range(pk.K):
+                        out_F[row, i, a] = F0[i, a]
             ok = True
             for a in range(pz, size):
                 if not math.isfinite(y[a]):
@@ -499,8 +509,7 @@ def fused_segment(
                 break
         if bad:  # the Python loop redoes this step and reports it
             y[:] = y_save
-            theta[:, :] = theta_save
-            f_internal[:, :] = fint_save
+            _restore(theta, f_internal, fint_save, fr, lay[ck.R_THETA_USED, 0], restore_theta)
             _undo_buffers(buffer_state, bs_save, history, history_t, hist_slot, hist_row,
                           hist_t_saved, pending, pend_slot, pend_row)  # fmt: skip
             return HANDOVER, j, last, has_f_meas, t
@@ -523,14 +532,36 @@ def fused_segment(
             else:
                 has_f_meas = 0
         else:
-            f_meas[:, :] = F0
+            for i in range(N):
+                for a in range(pk.K):
+                    f_meas[i, a] = F0[i, a]
             has_f_meas = 1
         if has_friction:
-            last_friction[:] = friction
+            for a in range(nz):
+                last_friction[a] = friction[a]
         last = frame
         frame = 1 - frame
         t = t_step
     return DONE, n, last, has_f_meas, t
+
+
+@njit(cache=True)
+def _restore(
+    theta: FloatArray,
+    f_internal: FloatArray,
+    fint_save: FloatArray,
+    fr: FloatArray,
+    used_o: int,
+    from_frame: bool,
+) -> None:  # pragma: no cover
+    """The controller's state back as at the start of the step (a handover): f_internal from
+    its copy, θ̂ from the frame's theta_used if the controller had updated it."""
+    f_internal[:, :] = fint_save
+    if from_frame:
+        B, P = theta.shape
+        for b in range(B):
+            for a in range(P):
+                theta[b, a] = fr[used_o + b * P + a]
 
 
 @njit(cache=True)
@@ -601,9 +632,11 @@ def desired_grid(trajectory: Trajectory, t: FloatArray) -> tuple[FloatArray, ...
         if trajectory.amplitude != 0.0:
             amp, ax = trajectory.amplitude, trajectory.axis
             k = 2.0 * np.pi * trajectory.cycles
-            X[:, ax] += amp * np.sin(k * s)
-            V[:, ax] += amp * k * np.cos(k * s) * ds
-            A[:, ax] += amp * (k * np.cos(k * s) * dds - k * k * np.sin(k * s) * ds * ds)
+            ks = k * s
+            sin_ks, cos_ks = np.sin(ks), np.cos(ks)  # each once: the same values as evaluate's
+            X[:, ax] += amp * sin_ks
+            V[:, ax] += amp * k * cos_ks * ds
+            A[:, ax] += amp * (k * cos_ks * dds - k * k * sin_ks * ds * ds)
         return X, V, A
     values = [trajectory.evaluate(float(ti)) for ti in t]
     return tuple(np.array([v[c] for v in values], dtype=float) for c in range(3))
@@ -656,7 +689,9 @@ class FusedLoop:
         self.f_meas = np.zeros((N, pk.K))
         self.t_before: float | None = None  # the time of the step before the last one
         self.t_last: float | None = None
-        self.steps_per_segment = 64
+        # the first segment: a few ms of wall time (later ones: target_wall); each segment
+        # costs Python per recorded series (5 per robot), which a short run pays in full
+        self.steps_per_segment = 256
         self.target_wall = 0.1  # s per segment: the Python-visible instants that often
         self._out: tuple[FloatArray, ...] | None = None
         self._faults(sensors, actuators)
