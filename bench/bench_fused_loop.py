@@ -4,9 +4,12 @@ compiled plant, every step recorded as ``make run`` records it), split into its 
 * the kernel ``fused_segment`` (wall and CPU time) and the Python around it (desired-motion
   grid, noise draws, recording, result assembly, hand-overs);
 * inside the kernel, per control step: the compiled plant's RK4 step (``plant_advance`` from
-  the start state, 1000 steps), the controller step (``controller_advance`` called from an
-  ``@njit`` loop, bench/bench_controller.py's measurement) and the rest, the loop's own work
-  (kernel CPU time per step minus the two);
+  the start state), the controller step (``controller_advance`` called from an ``@njit``
+  loop on bench/bench_controller.py's packed system) and the rest, the loop's own work
+  (kernel minus the two). Each is the least CPU µs per step over many short samples (the
+  kernel: over its segments of >= 500 steps; plant and controller: over 30 short loops): on
+  a machine loaded 5-15x the sums carry the load, the minima much less of it, and the loop's
+  own work is a difference of them (within about ±3 µs at load 12);
 * ``--scaling N ...``: the same split against N (the four_robots circle layout, 1 s runs,
   CPU time): kernel µs per step, the Python around it per run (ms), and the fits
   ``a + b·N`` of the kernel and of the loop's own work (kernel minus plant minus controller);
@@ -15,11 +18,13 @@ compiled plant, every step recorded as ``make run`` records it), split into its 
   compile of every kernel the run calls), wall and CPU seconds.
 
 ``--baseline-src DIR`` measures another source tree (e.g. a worktree of main: ``--baseline-src
-/work/main/src``) in the same run, in a child process with DIR first on PYTHONPATH, before
-and after this tree's measurement, and prints the ratios. The load average is printed beside
+/work/main/src``) in the same run: child processes alternate between DIR and this tree on
+PYTHONPATH (``--rounds`` each, the baseline once more at the end), every figure is the
+minimum over a tree's children, and the ratios are printed. The load average is printed beside
 every figure (these machines vary up to 3x).
 
-    python bench/bench_fused_loop.py [--repeats 3] [--baseline-src DIR] [--scaling 2 8 32]
+    python bench/bench_fused_loop.py [--repeats 3] [--baseline-src DIR [--rounds 2]]
+                                     [--scaling 2 8 32]
                                      [--profile] [--cold] [--set KEY=VALUE ...]
 """
 
@@ -42,25 +47,31 @@ CONTROL_STEPS = 12000
 
 
 def _timed_kernel() -> list[float]:
-    """Wrap comanip.fused_loop.fused_segment to sum its wall and CPU time; returns the sums."""
+    """Wrap comanip.fused_loop.fused_segment to sum its wall and CPU time; returns the sums
+    and (third entry) the least CPU µs per step of any segment of >= 500 steps (the quietest
+    moment: on a loaded machine the sums carry the load, the minimum much less of it)."""
     from comanip import fused_loop
 
     kernel = fused_loop.fused_segment
-    spent = [0.0, 0.0]
+    spent = [0.0, 0.0, np.inf]
 
     def timed(*args: Any) -> Any:
         t0, c0 = time.perf_counter(), time.process_time()
         out = kernel(*args)
+        cpu = time.process_time() - c0
         spent[0] += time.perf_counter() - t0
-        spent[1] += time.process_time() - c0
+        spent[1] += cpu
+        if out[1] >= 500:
+            spent[2] = min(spent[2], cpu / out[1] * 1e6)
         return out
 
     fused_loop.fused_segment = timed  # type: ignore[assignment]
     return spent
 
 
-def plant_us(built: Any, n_steps: int = 1000) -> float:
-    """Best-of-5 CPU µs per plant RK4 step (plant_advance) from the run's start state."""
+def plant_us(built: Any, n_steps: int = 300, rounds: int = 30) -> float:
+    """Least CPU µs per plant RK4 step (plant_advance) from the run's start state over
+    ``rounds`` short runs."""
     from comanip.compiled import _kernels as pk
 
     plant = built.plant
@@ -70,7 +81,7 @@ def plant_us(built: Any, n_steps: int = 1000) -> float:
     att = np.ones(n, dtype=np.int64)
     F0 = np.zeros((n, pk.K))
     best = np.inf
-    for _ in range(5):
+    for _ in range(rounds):
         y = y0.copy()
         c0 = time.process_time()
         st, done, _ = pk.plant_advance(
@@ -81,13 +92,28 @@ def plant_us(built: Any, n_steps: int = 1000) -> float:
     return float(best)
 
 
+_LOOP: list[Any] = []  # the @njit loop around controller_advance: compiled once per process
+
+
 def controller_us(n: int) -> float:
-    """CPU µs per in-kernel controller_advance step on bench_controller's system(n)."""
+    """Least CPU µs per in-kernel controller_advance step on bench_controller's system(n)
+    over 30 short loops."""
     sys.path.insert(0, str(BENCH))
-    from bench_controller import advance_loop, in_kernel_us, kernel_module
+    from bench_controller import advance_loop, kernel_module, packed_paper
 
     kernels = kernel_module(None)
-    return in_kernel_us(kernels, advance_loop(kernels), n)[1]
+    if not _LOOP:
+        _LOOP.append(advance_loop(kernels))
+    p, theta0, f_internal = packed_paper(kernels, n)
+    best = np.inf
+    steps = max(200, 2000 // n)
+    for _ in range(30):
+        theta = theta0.copy()
+        c0 = time.process_time()
+        status = _LOOP[0](steps, p.layout, p.ib, p.fb, p.frame_buffers[0], theta, f_internal)
+        best = min(best, (time.process_time() - c0) / steps * 1e6)
+        assert status == kernels.OK
+    return float(best)
 
 
 def reference(repeats: int, controller: str, overrides: list[str]) -> dict[str, Any]:
@@ -104,7 +130,7 @@ def reference(repeats: int, controller: str, overrides: list[str]) -> dict[str, 
     run_on_plant(built, built.plant, built.initial_state)  # compile / load the cache
     runs = []
     for _ in range(repeats):
-        spent[0] = spent[1] = 0.0
+        spent[0] = spent[1] = 0.0  # spent[2], the least µs per step, runs on
         load = os.getloadavg()[0]
         t0, c0 = time.perf_counter(), time.process_time()
         result = run_on_plant(built, built.plant, built.initial_state)
@@ -115,10 +141,9 @@ def reference(repeats: int, controller: str, overrides: list[str]) -> dict[str, 
              "python": wall - spent[0], "python_cpu": cpu - spent[1], "message": result.message}
         )  # fmt: skip
     best = min(runs, key=lambda r: r["wall"])
-    steps = len(result.t) - 1
     plant = plant_us(built)
     ctl = controller_us(2) if controller == "paper" else float("nan")
-    kernel_step = min(r["kernel_cpu"] for r in runs) / steps * 1e6
+    kernel_step = spent[2]  # the quietest segment's CPU µs per step
     return {
         "runs": runs,
         "best": best,
@@ -162,12 +187,12 @@ def scaling(sizes: list[int], duration: float = 1.0) -> list[dict[str, float]]:
         run_on_plant(built, built.plant, built.initial_state)
         best: tuple[float, float] | None = None
         for _ in range(3):
-            spent[1] = 0.0
+            spent[1], spent[2] = 0.0, np.inf
             c0 = time.process_time()
             r = run_on_plant(built, built.plant, built.initial_state)
             total = time.process_time() - c0
             steps = len(r.t) - 1
-            cand = (spent[1] / steps * 1e6, (total - spent[1]) * 1e3)
+            cand = (min(spent[2], spent[1] / steps * 1e6), (total - spent[1]) * 1e3)
             best = cand if best is None or cand[0] < best[0] else best
         assert best is not None
         plant, ctl = plant_us(built), controller_us(n)
@@ -246,6 +271,26 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def merge(ms: list[dict[str, Any]]) -> dict[str, Any]:
+    """The minimum of every figure over several children's measurements (the loop's own work
+    recomputed from the minima)."""
+    refs = [m["reference"] for m in ms]
+    ref = dict(min(refs, key=lambda r: r["best"]["wall"]))
+    for key in ("python_best", "python_cpu_best", "kernel_us", "plant_us", "controller_us"):
+        ref[key] = min(r[key] for r in refs)
+    ref["loop_us"] = ref["kernel_us"] - ref["plant_us"] - ref["controller_us"]
+    ref["runs"] = [run for r in refs for run in r["runs"]]
+    out: dict[str, Any] = {"reference": ref}
+    if ms[0].get("scaling"):
+        rows = []
+        for j, row in enumerate(ms[0]["scaling"]):
+            best = {k: min(m["scaling"][j][k] for m in ms) for k in row}
+            best["loop_us"] = best["kernel_us"] - best["plant_us"] - best["controller_us"]
+            rows.append(best)
+        out["scaling"] = rows
+    return out
+
+
 def fit(ns: list[float], us: list[float]) -> tuple[float, float]:
     b, a = np.polyfit(np.asarray(ns, dtype=float), np.asarray(us), 1)
     return float(a), float(b)
@@ -292,6 +337,7 @@ def main() -> None:
     ap.add_argument("--controller", default="paper")
     ap.add_argument("--set", action="append", default=[], help="scenario overrides")
     ap.add_argument("--baseline-src", help="another tree's src/ to measure beside this one")
+    ap.add_argument("--rounds", type=int, default=2, help="children per tree (baseline: +1)")
     ap.add_argument("--scaling", type=int, nargs="*", default=[], help="N values (1 s runs)")
     ap.add_argument("--profile", action="store_true", help="cProfile of one 12 s run")
     ap.add_argument("--cold", action="store_true", help="first run with an empty numba cache")
@@ -304,15 +350,24 @@ def main() -> None:
         profile(args.controller)
         return
     print(f"brahmi2013 [{args.controller}] 12 s, overrides {args.set}")
-    base = child(args.baseline_src, args) if args.baseline_src else None
-    here = measure(args)
-    if args.baseline_src:
-        base2 = child(args.baseline_src, args)  # after this tree's: the load may drift
-        keep = min((base, base2), key=lambda m: m["reference"]["best"]["wall"])  # type: ignore[index]
-        report(f"baseline {args.baseline_src} (best of the runs before and after)", keep)
-    report("this tree", here)
-    if args.baseline_src:
-        rb, rh = keep["reference"], here["reference"]
+    if not args.baseline_src:
+        report("this tree", measure(args))
+    else:
+        # children alternating baseline, this tree, baseline, ...: each figure is the minimum
+        # over the rounds (the load drifts; the minima are the quietest moments of each)
+        here_src = str(BENCH.parent / "src")
+        rounds: dict[str, list[dict[str, Any]]] = {"baseline": [], "this tree": []}
+        for _ in range(args.rounds):
+            rounds["baseline"].append(child(args.baseline_src, args))
+            rounds["this tree"].append(child(here_src, args))
+        rounds["baseline"].append(child(args.baseline_src, args))
+        merged = {label: merge(ms) for label, ms in rounds.items()}
+        report(
+            f"baseline {args.baseline_src} (minima of {args.rounds + 1} children)",
+            merged["baseline"],
+        )
+        report(f"this tree (minima of {args.rounds} children)", merged["this tree"])
+        rb, rh = merged["baseline"]["reference"], merged["this tree"]["reference"]
         print(
             f"ratio baseline / this tree: wall {rb['best']['wall'] / rh['best']['wall']:.2f}x, "
             f"kernel/step {rb['kernel_us'] / rh['kernel_us']:.2f}x, Python around "
