@@ -20,12 +20,13 @@ path of the scenario value that caused it.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import functools
 import math
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,6 +83,7 @@ __all__ = [
     "MAX_JOINTS",
     "MAX_PLANT_STEPS",
     "MAX_ROBOTS",
+    "BuildCache",
     "BuiltScenario",
     "build",
     "build_payload",
@@ -370,7 +372,7 @@ class BuiltScenario:
         """A fresh controller: ``comanip.control.CONTROLLERS[name](robots, payload, trajectory,
         options, truth)`` on the controller's model (:attr:`model_robots`,
         :attr:`model_payload`). With kinematic mismatch or measurement biases its start check
-        tolerates the grasp gap they make at the start (:meth:`_start_gap`) on top of its
+        tolerates the grasp gap they make at the start (:attr:`_start_gap`) on top of its
         default (the check is there to catch robots in the wrong order, not the faults asked
         for).
 
@@ -380,6 +382,11 @@ class BuiltScenario:
             If the controller refuses an option (e.g. a gain of the wrong shape for the
             robots); the message starts with ``controller.<key>``.
         """
+        # The one build() constructed to check the options, if not handed out yet (the same
+        # construction from the same inputs: a fresh controller either way).
+        spare = self.__dict__.pop("_spare_controller", None)
+        if spare is not None:
+            return spare
         from comanip import control
 
         factory: Callable[..., Any] = control.CONTROLLERS[self.controller_name]
@@ -397,11 +404,12 @@ class BuiltScenario:
             if message.startswith("controller"):
                 raise
             raise ConfigError(f"controller: {message}") from exc
-        gap = self._start_gap()
+        gap = self._start_gap
         if gap > 0.0 and hasattr(ctrl, "start_tolerance"):
             ctrl.start_tolerance = float(ctrl.start_tolerance) + gap
         return ctrl
 
+    @functools.cached_property
     def _start_gap(self) -> float:
         """Largest distance (m, or rad of yaw) at the start between a robot's grasp frame and
         its grasp on the object, both as the CONTROLLER computes them from the start it
@@ -594,33 +602,23 @@ def build_plant(
         raise ConfigError(f"plant: {exc}") from exc
 
 
-def build(sc: Scenario) -> BuiltScenario:
-    """Build a run from a resolved scenario (the plant is built on first use, see
-    :class:`BuiltScenario`).
-
-    Raises
-    ------
-    ConfigError
-        If the run has too many steps, a robot, the payload, the trajectory, the plant options,
-        the estimates or the controller cannot be built, or the start pose is unreachable (a
-        robot cannot be assembled on the object's initial pose at its heading); the message
-        starts with the offending key. Numeric failures on absurd values (overflow, linear
-        algebra) are ConfigErrors too.
-    """
-    _check_step_counts(sc)
-    _check_sizes(sc)
-    _check_event_sequence(sc)
+def _build_robots(sc: Scenario) -> tuple[MobileManipulator, ...]:
+    """The true robots of ``robots[i]``."""
     robots = []
     for i, r in enumerate(sc.robots):
         with _absurd(f"robots[{i}]"):
             robots.append(build_robot(r, i))
+    return tuple(robots)
+
+
+def _build_nominal_payload(sc: Scenario) -> Payload:
+    """The nominal payload of ``[payload]`` (before ``[mismatch]``)."""
     with _absurd("payload"):
-        payload = build_payload(sc.payload)
-    mm = sc.mismatch
-    mismatch_seed = mm.seed if mm.seed is not None else sc.scenario.seed
-    with _absurd("mismatch"):
-        true_payload = scaled_payload(payload, mm.payload_mass_factor)
-        model_payload = controller_payload(payload, mm.grasp_offset, mismatch_seed)
+        return build_payload(sc.payload)
+
+
+def _build_checked_trajectory(sc: Scenario) -> Trajectory:
+    """The desired trajectory, checked finite over the run."""
     with _absurd("trajectory"):
         trajectory = build_trajectory(sc.trajectory)
         # Evaluated once at the start, the middle and the end of the run: an overflow there
@@ -631,6 +629,14 @@ def build(sc: Scenario) -> BuiltScenario:
                 np.all(np.isfinite(X_d)) and np.all(np.isfinite(V_d)) and np.all(np.isfinite(A_d))
             ):
                 raise ConfigError(f"trajectory: not finite at t = {t:g} s (absurd values?)")
+    return trajectory
+
+
+def _assemble_start(
+    sc: Scenario, robots: tuple[MobileManipulator, ...], payload: Payload
+) -> tuple[FloatArray, ...]:
+    """Each robot assembled on the object's initial pose (inverse kinematics); read-only
+    arrays (:func:`build` hands out copies)."""
     with _absurd("payload.initial_pose"):
         X0 = _initial_pose(sc.payload)
     if not np.all(np.isfinite(X0)):
@@ -641,28 +647,38 @@ def build(sc: Scenario) -> BuiltScenario:
     for i, (robot, spec) in enumerate(zip(robots, sc.robots, strict=True)):
         try:
             with _absurd(f"robots[{i}]"):
-                q0.append(
-                    assemble_robot(
-                        robot,
-                        targets[i],
-                        spec.heading,
-                        i,
-                        q_arm0=_posture(robot, spec, i),
-                    )
+                q = assemble_robot(
+                    robot,
+                    targets[i],
+                    spec.heading,
+                    i,
+                    q_arm0=_posture(robot, spec, i),
                 )
         except ConfigError as exc:
             raise ConfigError(
                 f"robots[{i}]: unreachable start (payload.initial_pose "
                 f"{np.round(X0, 6).tolist()}, heading {spec.heading:g}): {exc}"
             ) from exc
-    _check_plant_options(sc, tuple(robots), payload)
+        q.setflags(write=False)
+        q0.append(q)
+    return tuple(q0)
+
+
+def _truth(robots: tuple[MobileManipulator, ...], payload: Payload) -> Any:
+    """The true parameter vectors (``TruthEstimates``) of the robots and the nominal payload."""
     from comanip import control
 
-    est = sc.estimates
     with _absurd("estimates"):
         # The estimates and bounds are built on the NOMINAL payload (what the controller's
         # designer knows), whatever mismatch.payload_mass_factor makes the truth.
-        truth = control.TruthEstimates.from_models(tuple(robots), payload)
+        return control.TruthEstimates.from_models(robots, payload)
+
+
+def _estimates(sc: Scenario, robots: tuple[MobileManipulator, ...], truth: Any) -> Any:
+    """DESIGN §5's initial estimates and bounds from ``[estimates]``."""
+    from comanip import control
+
+    est = sc.estimates
     try:
         with _absurd("estimates"):
             estimates = control.estimates_from_truth(
@@ -678,6 +694,125 @@ def build(sc: Scenario) -> BuiltScenario:
         if str(exc).startswith("estimates"):
             raise
         raise ConfigError(f"estimates: {exc}") from exc
+    return estimates
+
+
+class BuildCache:
+    """What :func:`build` made for earlier scenarios, reused for a scenario whose sections
+    they depend on are the same (a study's runs differ in a few keys; their robots, payload,
+    start assembly, trajectory, true parameters and, per estimate factor, estimates are the
+    same).
+
+    Each entry is a pure function of the sections named in its key (their ``repr``, which
+    shows every field: frozen pydantic models of plain values), and holds immutable objects
+    (frozen descriptions with read-only arrays; the start configurations are read-only and
+    copied for each build). A failure is never stored: a scenario that is refused is refused
+    every time, with the same message. Robots read from a URDF file are not cached (the file
+    may change between two studies on a long-lived Dask worker).
+
+    Parameters
+    ----------
+    max_entries : int
+        Entries kept (the oldest used dropped first): a study has a few distinct values of
+        each section, a long-lived worker may see many studies.
+    """
+
+    def __init__(self, max_entries: int = 256) -> None:
+        self.max_entries = max_entries
+        self._entries: collections.OrderedDict[tuple[Any, ...], Any] = collections.OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: tuple[Any, ...], make: Callable[[], _T]) -> _T:
+        """The entry of ``key``, made by ``make()`` (and stored) if absent."""
+        try:
+            value: _T = self._entries[key]
+        except KeyError:
+            value = make()  # raises: nothing stored
+            self.misses += 1
+            self._entries[key] = value
+            if len(self._entries) > self.max_entries:
+                self._entries.popitem(last=False)
+            return value
+        self.hits += 1
+        self._entries.move_to_end(key)
+        return value
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+_T = TypeVar("_T")
+
+
+def _cached(cache: BuildCache | None, key: tuple[Any, ...] | None, make: Callable[[], _T]) -> _T:
+    return make() if cache is None or key is None else cache.get(key, make)
+
+
+@dataclasses.dataclass(frozen=True)
+class _CacheKeys:
+    """The :class:`BuildCache` keys of one scenario's parts (None: not cached)."""
+
+    robots: tuple[Any, ...] | None
+    payload: tuple[Any, ...] | None
+    trajectory: tuple[Any, ...] | None
+    start: tuple[Any, ...] | None
+    truth: tuple[Any, ...] | None
+    estimates: tuple[Any, ...] | None
+
+    @staticmethod
+    def of(sc: Scenario) -> _CacheKeys:
+        robots = None if any(r.urdf is not None for r in sc.robots) else repr(sc.robots)
+        payload = repr(sc.payload)
+        pair = None if robots is None else (robots, payload)
+        est = sc.estimates
+        return _CacheKeys(
+            robots=None if robots is None else ("robots", robots),
+            payload=("payload", payload),
+            trajectory=("trajectory", repr(sc.trajectory), repr(sc.scenario.duration)),
+            start=None if pair is None else ("start", *pair),
+            truth=None if pair is None else ("truth", *pair),
+            # Factors drawn from initial_factor_range depend on the run's seed: not shared.
+            estimates=None
+            if pair is None or est.initial_factor_range is not None
+            else ("estimates", *pair, repr(est)),
+        )
+
+
+_NO_KEYS = _CacheKeys(None, None, None, None, None, None)
+
+
+def build(sc: Scenario, cache: BuildCache | None = None) -> BuiltScenario:
+    """Build a run from a resolved scenario (the plant is built on first use, see
+    :class:`BuiltScenario`).
+
+    Raises
+    ------
+    ConfigError
+        If the run has too many steps, a robot, the payload, the trajectory, the plant options,
+        the estimates or the controller cannot be built, or the start pose is unreachable (a
+        robot cannot be assembled on the object's initial pose at its heading); the message
+        starts with the offending key. Numeric failures on absurd values (overflow, linear
+        algebra) are ConfigErrors too.
+    """
+    _check_step_counts(sc)
+    _check_sizes(sc)
+    _check_event_sequence(sc)
+    keys = _CacheKeys.of(sc) if cache is not None else _NO_KEYS
+    robots = _cached(cache, keys.robots, lambda: _build_robots(sc))
+    payload = _cached(cache, keys.payload, lambda: _build_nominal_payload(sc))
+    mm = sc.mismatch
+    mismatch_seed = mm.seed if mm.seed is not None else sc.scenario.seed
+    with _absurd("mismatch"):
+        true_payload = scaled_payload(payload, mm.payload_mass_factor)
+        model_payload = controller_payload(payload, mm.grasp_offset, mismatch_seed)
+    trajectory = _cached(cache, keys.trajectory, lambda: _build_checked_trajectory(sc))
+    start = _cached(cache, keys.start, lambda: _assemble_start(sc, robots, payload))
+    # Each build gets its own copies: nothing may write into another run's start.
+    q0 = [q.copy() for q in start]
+    _check_plant_options(sc, robots, payload)
+    truth = _cached(cache, keys.truth, lambda: _truth(robots, payload))
+    estimates = _cached(cache, keys.estimates, lambda: _estimates(sc, robots, truth))
     with _absurd("mismatch"):
         model_robots = tuple(
             controller_robot(r, mm.link_length_factor, mm.wheel_radius_factor) for r in robots
@@ -698,7 +833,9 @@ def build(sc: Scenario) -> BuiltScenario:
         model_payload if model_payload is not true_payload else None,
     )
     # Build one controller now so that an option it refuses is a configuration error before
-    # any run (and `comanip validate` reports it).
+    # any run (and `comanip validate` reports it); the run's first make_controller() hands it
+    # out rather than constructing the same controller again.
     with _absurd("controller"):
-        built.make_controller()
+        controller = built.make_controller()
+    object.__setattr__(built, "_spare_controller", controller)
     return built

@@ -1323,14 +1323,29 @@ def parse_scenario(raw: Mapping[str, Any]) -> Scenario:
     return _resolve(sc)
 
 
+_FIELD_NAMES: dict[type, tuple[str, ...] | None] = {}
+
+
+def _field_names(tp: type) -> tuple[str, ...] | None:
+    """The field names of a section type (None: not a section), looked up once per type
+    (``section_fields`` copies the field table at every call; a study dumps thousands)."""
+    try:
+        return _FIELD_NAMES[tp]
+    except KeyError:
+        fields = section_fields(tp)
+        names = None if fields is None else tuple(fields)
+        _FIELD_NAMES[tp] = names
+        return names
+
+
 def _is_section(value: Any) -> bool:
-    return section_fields(type(value)) is not None
+    return _field_names(type(value)) is not None
 
 
 def _dump(section: Any) -> dict[str, Any]:
     """A section as plain TOML/JSON-able values (None fields left out: TOML has no null)."""
     out: dict[str, Any] = {}
-    for key in section_fields(type(section)) or {}:
+    for key in _field_names(type(section)) or ():
         value = getattr(section, key)
         if value is None:
             continue

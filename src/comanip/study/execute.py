@@ -36,6 +36,7 @@ from comanip.errors import ComanipError, ConfigError
 from comanip.study.expand import Run
 
 if TYPE_CHECKING:
+    from comanip.scenario.build import BuildCache
     from comanip.sim import StopRequest
 
 __all__ = [
@@ -107,6 +108,19 @@ def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+_BUILD_CACHE: list[BuildCache] = []
+
+
+def _build_cache() -> BuildCache:
+    """This process's :class:`~comanip.scenario.build.BuildCache` (a worker's lives as long as
+    the worker: a study's runs share their robots, payload, start and estimates)."""
+    if not _BUILD_CACHE:
+        from comanip.scenario.build import BuildCache
+
+        _BUILD_CACHE.append(BuildCache())
+    return _BUILD_CACHE[0]
+
+
 def execute_run(run: Run, stop: StopRequest | None = None) -> dict[str, Any]:
     """Run one resolved scenario and return its row (module docstring). Runs in a worker.
 
@@ -118,7 +132,8 @@ def execute_run(run: Run, stop: StopRequest | None = None) -> dict[str, Any]:
     row: dict[str, Any] = {"index": run.index, "run_key": run.key, "seed": run.seed}
     row.update({k: v for k, v in run.axes})
     try:
-        result = run_scenario(build(parse_scenario(run.scenario)), stop=stop, progress=False)
+        built = build(parse_scenario(run.scenario), _build_cache())
+        result = run_scenario(built, stop=stop, progress=False)
         metrics = result.metrics()
         row["controller"] = metrics["controller"]
         row["status"] = metrics["status"]
