@@ -325,7 +325,7 @@ def test_an_interrupted_study_reruns_only_the_missing_runs(tmp_path: Path) -> No
 
     with pytest.raises(KeyboardInterrupt):
         run_study(plan.runs, cache, on_row=stop_after_three)
-    assert len(list((tmp_path / "cache").glob("*.json"))) == 3
+    assert len(RunCache(tmp_path / "cache").keys()) == 3
     executed: list[int] = []
     stats = run_study(plan.runs, cache, on_row=lambda row, _: executed.append(row["index"]))
     assert stats.n_cached == 3 and stats.n_executed == 5
@@ -478,7 +478,7 @@ def test_a_worker_killed_mid_study_loses_and_duplicates_no_row(
     assert killed
     assert [r["index"] for r in stats.rows] == list(range(12))
     assert stats.n_executed == 12 and all(r["status"] == "completed" for r in stats.rows)
-    assert len(list((tmp_path / "cache").glob("*.json"))) == 12
+    assert len(RunCache(tmp_path / "cache").keys()) == 12
 
 
 def test_the_format_reference_in_the_docs_is_current() -> None:
@@ -501,13 +501,13 @@ def test_ctrl_c_stops_the_cli_sweep_with_130_and_a_rerun_does_only_the_rest(
     cmd = [sys.executable, "-m", "comanip", "--quiet", "sweep", str(path), "--workers", "0"]
     proc = subprocess.Popen([*cmd, "--out", str(out)], stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120.0
-    while len(list((out / "cache").glob("*.json"))) < 2 and time.monotonic() < deadline:
+    while len(RunCache(out / "cache").keys()) < 2 and time.monotonic() < deadline:
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert err.strip().splitlines() == ["comanip: interrupted by SIGINT"]
-    done = len(list((out / "cache").glob("*.json")))
+    done = len(RunCache(out / "cache").keys())
     assert 2 <= done < 8
     plan = plan_study(path)
     stats = run_study(plan.runs, RunCache(out / "cache"))

@@ -8,7 +8,7 @@ distributed; :func:`sweep` does it all and writes, in the output folder::
 
     runs.parquet, runs.csv   one row per run (comanip.study.table)
     study.resolved.toml      the study with every default filled in (reads back to the same)
-    cache/                   one JSON file per finished run, named by its run key
+    cache/                   the finished rows (JSON files, one per batch of rows written)
     figures/                 error quantiles against each axis, divergence maps (PNG)
 
 Dask and pyarrow are the ``study`` extra (``pip install 'comanip[study]'``); they are imported

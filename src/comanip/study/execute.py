@@ -8,9 +8,10 @@
   purpose (a :class:`~comanip.errors.ComanipError` from the build or the controller's reset) is
   a row with status ``refused`` and the message; any other exception (a bug) is a row with
   status ``error``, not cached, so a rerun tries it again.
-* :class:`RunCache` keeps one small JSON file per finished run, named by its run key and written
-  atomically (a temporary file renamed into place), so an interrupted or extended study only
-  runs what is missing.
+* :class:`RunCache` keeps the finished rows in small JSON files, one per batch of rows the
+  client received (at most every :data:`FLUSH_INTERVAL_S`, and at the end or interruption of
+  the study), each written atomically (a temporary file renamed into place), so an interrupted
+  or extended study only runs what is missing.
 * :func:`run_study` runs the missing runs serially (``workers=0``), on a new Dask
   ``LocalCluster`` (one single-threaded worker process each) or on an existing scheduler, with a
   progress bar over completed runs. Dask reschedules a task whose worker died (and ``retries``
@@ -22,6 +23,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -41,6 +43,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ERROR_STATUS",
+    "FLUSH_INTERVAL_S",
     "REFUSED_STATUS",
     "RunCache",
     "StudyRunStats",
@@ -132,7 +135,8 @@ def execute_run(run: Run, stop: StopRequest | None = None) -> dict[str, Any]:
     row: dict[str, Any] = {"index": run.index, "run_key": run.key, "seed": run.seed}
     row.update({k: v for k, v in run.axes})
     try:
-        built = build(parse_scenario(run.scenario), _build_cache())
+        sc = run.resolved if run.resolved is not None else parse_scenario(run.scenario)
+        built = build(sc, _build_cache())
         result = run_scenario(built, stop=stop, progress=False)
         metrics = result.metrics()
         row["controller"] = metrics["controller"]
@@ -148,38 +152,94 @@ def execute_run(run: Run, stop: StopRequest | None = None) -> dict[str, Any]:
 
 
 class RunCache:
-    """One JSON file per finished run, ``DIR/<run key>.json`` (module docstring)."""
+    """The finished rows of a study, in JSON files in one folder (module docstring).
+
+    Each :meth:`put_many` writes one file, ``DIR/<first run key>-<digest of the batch's
+    keys>.json``, holding a JSON list of rows, atomically (a temporary file fsynced and renamed
+    into place): one write for a batch of rows, not one per run (a synced write costs about as
+    much as a short run). A file holding one row (a JSON object, the format before batches) is
+    read too. The folder is read once, at the first :meth:`get`; a file that cannot be read
+    or parsed, and a row without a run key, are misses (run again).
+    """
 
     def __init__(self, directory: str | os.PathLike[str]) -> None:
         self.directory = Path(directory)
+        self._rows: dict[str, dict[str, Any]] | None = None
 
-    def path(self, key: str) -> Path:
-        """The file of the run with ``key``."""
-        return self.directory / f"{key}.json"
+    def _index(self) -> dict[str, dict[str, Any]]:
+        if self._rows is None:
+            rows: dict[str, dict[str, Any]] = {}
+            for path in sorted(self.directory.glob("*.json")):
+                try:
+                    data = json.loads(path.read_text(encoding="utf-8"))
+                except (OSError, ValueError):
+                    continue
+                for row in data if isinstance(data, list) else [data]:
+                    if isinstance(row, dict) and isinstance(row.get("run_key"), str):
+                        rows[row["run_key"]] = row
+            self._rows = rows
+        return self._rows
 
     def get(self, key: str) -> dict[str, Any] | None:
-        """The cached row of ``key``, or None (a missing or unreadable file is a miss)."""
-        try:
-            row = json.loads(self.path(key).read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return None
-        return row if isinstance(row, dict) and row.get("run_key") == key else None
+        """A copy of the cached row of ``key``, or None."""
+        row = self._index().get(key)
+        return None if row is None else dict(row)
+
+    def keys(self) -> set[str]:
+        """The run keys in the cache (as the files say now)."""
+        self._rows = None
+        return set(self._index())
 
     def put(self, row: Mapping[str, Any]) -> None:
-        """Store a row atomically (readers see the whole file or none)."""
+        """Store one row (:meth:`put_many`)."""
+        self.put_many([row])
+
+    def put_many(self, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Store rows in one file, atomically (readers see the whole file or none)."""
+        if not rows:
+            return
         self.directory.mkdir(parents=True, exist_ok=True)
-        key = str(row["run_key"])
-        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}-", suffix=".tmp", dir=self.directory)
+        keys = [str(row["run_key"]) for row in rows]
+        digest = hashlib.sha256("\n".join(keys).encode("ascii")).hexdigest()[:16]
+        final = self.directory / f"{keys[0]}-{digest}.json"
+        fd, tmp = tempfile.mkstemp(prefix=f".{keys[0][:16]}-", suffix=".tmp", dir=self.directory)
         try:
             with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump(dict(row), fh, allow_nan=True, sort_keys=True)
+                json.dump([dict(r) for r in rows], fh, allow_nan=True, sort_keys=True)
                 fh.flush()
                 os.fsync(fh.fileno())
-            os.replace(tmp, self.path(key))
+            os.replace(tmp, final)
         except BaseException:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
             raise
+        index = self._index()
+        for key, row in zip(keys, rows, strict=True):
+            index[key] = dict(row)
+
+
+FLUSH_INTERVAL_S = 0.5
+"""The client writes the new rows to the cache at least this often (and when the study ends or
+is interrupted): a killed client loses at most this much of the finished work."""
+
+
+class _RowWriter:
+    """New rows buffered and written to the cache in one file every :data:`FLUSH_INTERVAL_S`."""
+
+    def __init__(self, cache: RunCache) -> None:
+        self.cache = cache
+        self.pending: list[dict[str, Any]] = []
+        self.last = time.monotonic()
+
+    def add(self, row: dict[str, Any]) -> None:
+        self.pending.append(row)
+        if time.monotonic() - self.last >= FLUSH_INTERVAL_S:
+            self.flush()
+
+    def flush(self) -> None:
+        rows, self.pending = self.pending, []
+        self.cache.put_many(rows)
+        self.last = time.monotonic()
 
 
 @dataclass
@@ -209,7 +269,8 @@ class StudyRunStats:
 
 
 OnRow = Callable[[dict[str, Any], Any], None]
-"""Called with every new row and the Dask client (None when serial), after it is cached."""
+"""Called with every new row and the Dask client (None when serial), after it is handed to the
+cache's writer (on disk within :data:`FLUSH_INTERVAL_S`, or when the study ends)."""
 
 
 def _progress(total: int, initial: int, enabled: bool, stream: TextIO | None) -> Any:
@@ -299,7 +360,9 @@ def _dask(missing: Sequence[Run], client: Any) -> Iterator[dict[str, Any]]:
 
     workers = len(client.scheduler_info().get("workers", {})) or 1
     size = batch_size(len(missing), workers)
-    batches = [tuple(missing[i : i + size]) for i in range(0, len(missing), size)]
+    # The workers parse the plain scenarios (Run.resolved stays with the client).
+    sent = [run.without_resolved() for run in missing]
+    batches = [tuple(sent[i : i + size]) for i in range(0, len(sent), size)]
     futures = {
         client.submit(
             execute_batch,
@@ -348,7 +411,9 @@ def run_study(
     ----------
     runs : sequence of Run
     cache : RunCache
-        Rows found there are not run again; new rows are stored there as they arrive.
+        Rows found there are not run again; new rows are stored there, a batch at least every
+        :data:`FLUSH_INTERVAL_S` and every row not yet stored when the study ends or is
+        interrupted.
     workers : int
         0: serially in this process, no Dask; N > 0: a LocalCluster of N worker processes.
     scheduler : str, optional
@@ -356,7 +421,7 @@ def run_study(
     progress, progress_file
         A tqdm bar over completed runs.
     on_row : callable, optional
-        Called with every new row (and the Dask client) after it is cached.
+        Called with every new row (and the Dask client) after it is handed to the cache.
 
     Returns
     -------
@@ -377,6 +442,7 @@ def run_study(
     stats.n_cached = len(rows)
     by_key = {run.key: run for run in missing}
     bar = _progress(len(runs), len(rows), progress, progress_file)
+    writer = _RowWriter(cache)
     wall0 = time.perf_counter()
     try:
         with contextlib.ExitStack() as stack:
@@ -391,13 +457,15 @@ def run_study(
                 if run.index in rows:  # cannot happen: one future per run; never twice
                     continue
                 if row["status"] != ERROR_STATUS:
-                    cache.put(row)
+                    writer.add(row)
                 rows[run.index] = row
                 stats.n_executed += 1
                 bar.update(1)
                 if on_row is not None:
                     on_row(row, client)
     finally:
+        # Also when interrupted: every finished row is in the cache.
+        writer.flush()
         stats.wall_time_s = time.perf_counter() - wall0
         bar.close()
     stats.rows = [rows[i] for i in sorted(rows)]

@@ -23,6 +23,7 @@ two runs with the same key are the same computation.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -31,7 +32,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,6 +47,9 @@ from comanip.study.model import (
     UniformAxis,
     parse_study,
 )
+
+if TYPE_CHECKING:
+    from comanip.scenario.model import Scenario
 
 __all__ = [
     "ROW_FORMAT",
@@ -84,7 +88,11 @@ class Run:
     axes : tuple of (str, value)
         The axes' values by scenario key, the controller first (as ``controller``).
     scenario : dict
-        The resolved scenario in plain form (``scenario_to_dict``), what the worker runs.
+        The resolved scenario in plain form (``scenario_to_dict``), what a Dask worker parses
+        and runs.
+    resolved : Scenario or None
+        The same scenario as the expansion validated it (what a serial run runs, without
+        parsing it again); not sent to Dask workers (:meth:`without_resolved`), not compared.
     """
 
     index: int
@@ -92,6 +100,12 @@ class Run:
     seed: int
     axes: tuple[tuple[str, Any], ...]
     scenario: dict[str, Any]
+    resolved: Scenario | None = dataclasses.field(default=None, compare=False, repr=False)
+
+    def without_resolved(self) -> Run:
+        """This run without :attr:`resolved` (smaller to send; the worker parses
+        :attr:`scenario`)."""
+        return self if self.resolved is None else dataclasses.replace(self, resolved=None)
 
 
 @dataclass(frozen=True)
@@ -193,11 +207,37 @@ def _merge(base: dict[str, Any], patch: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _set_key(raw: dict[str, Any], key: str, value: Any) -> None:
-    """Set a dotted key (tables created as needed) in a raw scenario table."""
+def _copy_plain(value: Any) -> Any:
+    """A copy of a raw (TOML-read) table: its tables and arrays copied, the values in them
+    (numbers, strings, dates: immutable) shared. What ``copy.deepcopy`` gives for such a table,
+    several times faster (a study copies its base for every run)."""
+    if isinstance(value, dict):
+        return {k: _copy_plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy_plain(v) for v in value]
+    if isinstance(value, tuple):
+        return tuple(_copy_plain(v) for v in value)
+    if isinstance(value, bool | int | float | str | None):
+        return value
+    return copy.deepcopy(value)
+
+
+_SEGMENTS: dict[str, list[str | int]] = {}
+
+
+def _key_segments(key: str) -> list[str | int]:
+    """The parsed segments of a dotted key path, parsed once per key (a study sets the same
+    few keys in every run)."""
     from comanip.scenario import _segments
 
-    segs = _segments(key)
+    if key not in _SEGMENTS:
+        _SEGMENTS[key] = _segments(key)
+    return _SEGMENTS[key]
+
+
+def _set_key(raw: dict[str, Any], key: str, value: Any) -> None:
+    """Set a dotted key (tables created as needed) in a raw scenario table."""
+    segs = _key_segments(key)
     node: Any = raw
     for seg, nxt in itertools.pairwise(segs):
         if isinstance(seg, int):
@@ -365,8 +405,8 @@ def expand_study(study: Study, label: str, folder: Path | None) -> StudyPlan:
             for d, draw in enumerate(draws):
                 for r in range(study.study.repeats):
                     seed = _seed_of((0, c, *g, d, r), study.study.seed)
-                    raw = copy.deepcopy(base)
-                    raw["controller"] = copy.deepcopy(ctrl_table)
+                    raw = _copy_plain(base)
+                    raw["controller"] = _copy_plain(ctrl_table)
                     shown_axes: list[tuple[str, Any]] = [("controller", name)]
                     for g_axis, gi, vals in zip(grid, g, grid_values, strict=True):
                         _set_key(raw, g_axis.key, vals[gi])
@@ -382,7 +422,7 @@ def expand_study(study: Study, label: str, folder: Path | None) -> StudyPlan:
                         shown = ", ".join(f"{k} = {v!r}" for k, v in shown_axes)
                         raise ConfigError(f"{label}: run {index} ({shown}): {exc}") from None
                     plain = scenario_to_dict(sc)
-                    runs.append(Run(index, run_key(plain), seed, tuple(shown_axes), plain))
+                    runs.append(Run(index, run_key(plain), seed, tuple(shown_axes), plain, sc))
                     index += 1
     return StudyPlan(study, label, folder, axis_keys, tuple(runs))
 
