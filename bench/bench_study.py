@@ -1,25 +1,91 @@
 """Wall time and runs per second of a study, serially and on a 2-worker Dask LocalCluster.
 
     python bench/bench_study.py [STUDY] [--limit N] [--duration S] [--workers 0,2] [--keep DIR]
+                                [--phases N] [--compare-to DIR]
 
 Each backend runs the same runs into a fresh output folder (nothing from a cache); the tables
 are compared without their wall-time column (they must be identical). Default study:
 bench/studies/robustness_today.toml (robustness_brahmi2013 without the fault axes).
+
+With a short ``--duration`` (0.01 s: 10 control steps, well under a millisecond of kernel) the
+time per run is the fixed cost of a run: expansion, build, controller, the loop's set-up,
+metrics, the cache, Dask. ``--phases N`` also times the phases of N serial runs in this
+process (CPU ms per run: on a loaded machine the figure that carries over to a quiet one).
+``--compare-to DIR`` compares the last table with ``DIR/runs.parquet`` (e.g. the same command
+on another branch, ``--keep DIR``): identical or not, and which columns differ.
+
+The script runs on older comanip versions too (without the build cache: its phase is then
+timed without it), so that the same command times both sides of a change.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from comanip.study import sweep
 from comanip.study.table import TIMING_COLUMNS, read_parquet
 
 HERE = Path(__file__).parent
+
+
+def phases(study: str, sets: list[str], n: int) -> None:
+    """CPU ms per run of each phase of ``n`` serial runs (after one warm-up run)."""
+    from comanip.scenario import build, parse_scenario
+    from comanip.scenario.run import run_scenario
+    from comanip.study import execute as ex
+    from comanip.study import plan_study, subset
+
+    t0 = time.process_time()
+    plan = plan_study(study, sets)
+    expansion = time.process_time() - t0
+    runs = subset(plan, n)
+    cached = "cache" in inspect.signature(build).parameters
+    cache: Any = getattr(ex, "_build_cache")() if cached else None  # noqa: B009 (older)
+    ex.execute_run(runs[0])  # imports, numba caches
+    spent: dict[str, float] = {}
+
+    def lap(name: str, since: float) -> float:
+        now = time.process_time()
+        spent[name] = spent.get(name, 0.0) + now - since
+        return now
+
+    store = ex.RunCache(tempfile.mkdtemp(prefix="bench-phases-"))
+    rows = []
+    for run in runs:
+        t = time.process_time()
+        resolved = getattr(run, "resolved", None)
+        sc = resolved if resolved is not None else parse_scenario(run.scenario)
+        t = lap("parse (0 when the expansion's is reused)", t)
+        built = build(sc, cache) if cached else build(sc)
+        t = lap("build (with the controller it checks)", t)
+        controller = built.make_controller()
+        t = lap("make_controller", t)
+        result = run_scenario(built, controller, progress=False)
+        t = lap("run_scenario (loop set-up, loop, result)", t)
+        row = {"index": run.index, "run_key": run.key, "seed": run.seed}
+        row.update(ex.flatten_metrics(result.metrics()))
+        t = lap("metrics", t)
+        rows.append(row)
+        if hasattr(store, "put_many"):
+            if len(rows) % 8 == 0:
+                store.put_many(rows[-8:])
+        else:
+            store.put(row)
+        lap("cache write (CPU; one file per 8 rows where batched)", t)
+    shutil.rmtree(store.directory)
+    total = sum(spent.values())
+    print(f"phases of {len(runs)} serial runs (CPU ms per run):")
+    print(f"  {'expansion of the whole study':<55} {1e3 * expansion / len(plan.runs):7.2f}")
+    for name, s in spent.items():
+        print(f"  {name:<55} {1e3 * s / len(runs):7.2f}")
+    print(f"  {'total per run':<55} {1e3 * total / len(runs):7.2f}")
 
 
 def main() -> None:
@@ -29,6 +95,8 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=None, help="scenario.duration override")
     ap.add_argument("--workers", default="0,2", help="backends: 0 = serial, N = LocalCluster(N)")
     ap.add_argument("--keep", default=None, help="keep the last backend's output folder here")
+    ap.add_argument("--phases", type=int, default=0, help="time the phases of N serial runs")
+    ap.add_argument("--compare-to", default=None, help="a study folder to compare the table to")
     a = ap.parse_args()
     sets = [f"scenario.duration={a.duration!r}"] if a.duration is not None else []
     tables = {}
@@ -48,8 +116,10 @@ def main() -> None:
         # one): on a loaded machine the figure that carries over to a quiet one
         print(
             f"{st.backend:>10}: {st.n_executed} runs in {st.wall_time_s:.1f} s "
-            f"({st.n_executed / st.wall_time_s:.3f} runs/s; {total:.1f} s with expansion and "
-            f"writing; CPU of this process {cpu:.1f} s; statuses {report.statuses}; "
+            f"({st.n_executed / st.wall_time_s:.3f} runs/s, "
+            f"{1e3 * st.wall_time_s / st.n_executed:.1f} ms/run; {total:.1f} s with expansion "
+            f"and writing; CPU of this process {cpu:.1f} s"
+            f" = {1e3 * cpu / st.n_executed:.1f} ms/run; statuses {report.statuses}; "
             f"load average now {os.getloadavg()[0]:.2f})"
         )
         table = read_parquet(out / "runs.parquet")
@@ -61,6 +131,21 @@ def main() -> None:
     first = next(iter(tables.values()))
     same = all(t.equals(first) for t in tables.values())
     print(f"tables identical across backends (wall_time_s left out): {same}")
+    if a.compare_to:
+        other = read_parquet(Path(a.compare_to) / "runs.parquet")
+        other = other.drop_columns([c for c in TIMING_COLUMNS if c in other.column_names])
+        last = tables[w]
+        differ = [
+            c
+            for c in last.column_names
+            if c not in other.column_names or not last[c].equals(other[c])
+        ]
+        print(
+            f"table identical to {a.compare_to}'s: {last.equals(other)}"
+            + (f" (columns that differ: {differ})" if differ else "")
+        )
+    if a.phases:
+        phases(a.study, sets, a.phases)
 
 
 if __name__ == "__main__":
