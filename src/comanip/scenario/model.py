@@ -1342,6 +1342,9 @@ def _is_section(value: Any) -> bool:
     return _field_names(type(value)) is not None
 
 
+_SCALARS = frozenset({bool, int, float, str})
+
+
 def _dump(section: Any) -> dict[str, Any]:
     """A section as plain TOML/JSON-able values (None fields left out: TOML has no null)."""
     out: dict[str, Any] = {}
@@ -1349,17 +1352,27 @@ def _dump(section: Any) -> dict[str, Any]:
         value = getattr(section, key)
         if value is None:
             continue
-        if _is_section(value):
+        if type(value) in _SCALARS:  # most fields: kept as they are (the last branch below)
+            out[key] = value
+        elif _is_section(value):
             out[key] = _dump(value)
         elif isinstance(value, tuple) and value and _is_section(value[0]):
             out[key] = [_dump(v) for v in value]
         elif isinstance(value, tuple | list):
-            out[key] = _none_to_inf(_plain(value))
+            out[key] = _plain_inf(value)
         elif isinstance(value, dict):
             out[key] = {k: _plain(v) for k, v in value.items()}
         else:
             out[key] = value
     return out
+
+
+def _plain_inf(value: tuple[Any, ...] | list[Any]) -> list[Any]:
+    """``_none_to_inf(_plain(value))`` in one pass: nested lists, None (no limit) as inf."""
+    return [
+        math.inf if v is None else _plain_inf(v) if isinstance(v, tuple | list) else v
+        for v in value
+    ]
 
 
 def _plain(value: Any) -> Any:
@@ -1375,9 +1388,19 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
     out["robots"] = [_dump_robot(r) for r in sc.robots]
     for key in FAULT_SECTIONS:
         section = getattr(sc, key)
-        if section == type(section)():
+        if section == _default_section(type(section)):
             del out[key]
     return out
+
+
+_DEFAULT_SECTIONS: dict[type, Any] = {}
+
+
+def _default_section(tp: type) -> Any:
+    """A section type's all-defaults instance, made once (frozen)."""
+    if tp not in _DEFAULT_SECTIONS:
+        _DEFAULT_SECTIONS[tp] = tp()
+    return _DEFAULT_SECTIONS[tp]
 
 
 def scenario_json_schema() -> dict[str, Any]:
