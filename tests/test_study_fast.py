@@ -186,3 +186,19 @@ def test_the_run_cache_writes_one_file_per_batch_and_reads_every_row(tmp_path: P
     got["index"] = 99  # a copy: the cache keeps its row
     assert again.get(rows[0]["run_key"]) == rows[0]
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_strided_batches_hold_every_run_once_and_mix_the_expansion(tmp_path: Path) -> None:
+    from comanip.study.execute import batches_of
+
+    runs = _plan(tmp_path).runs  # 12 runs: paper, oracle, pd blocks of 4
+    for size in (1, 2, 5, 12, 50):
+        batches = batches_of(runs, size)
+        flat = sorted(r.index for b in batches for r in b)
+        assert flat == list(range(len(runs)))  # none lost, none twice
+        assert all(1 <= len(b) <= size for b in batches)
+        assert len(batches) == -(-len(runs) // size)
+    three = batches_of(runs, 3)  # 4 tasks of 3: each one run of every controller
+    assert [{dict(r.axes)["controller"] for r in b} for b in three] == [
+        {"paper", "oracle", "pd"}
+    ] * 4

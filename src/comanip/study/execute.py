@@ -17,7 +17,12 @@
   progress bar over completed runs. Dask reschedules a task whose worker died (and ``retries``
   covers a task that raised inside Dask's machinery); the rows are written by the client, as
   they arrive, so a row is never lost or written twice. A task runs a few runs of a large
-  study (:func:`batch_size`): the scheduling of one task costs about as much as a short run.
+  study (:func:`batch_size`), strided over the expansion (:func:`batches_of`): the scheduling
+  of one task costs about as much as a short run.
+* The worker process keeps a :class:`~comanip.scenario.build.BuildCache` for its runs (the
+  robots, payload, start, trajectory, true parameters and estimates a study's runs share); a
+  serial run runs the scenario the expansion validated (``Run.resolved``), a worker parses the
+  plain form it was sent.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ __all__ = [
     "RunCache",
     "StudyRunStats",
     "batch_size",
+    "batches_of",
     "execute_batch",
     "execute_run",
     "flatten_metrics",
@@ -341,16 +347,25 @@ def execute_batch(runs: Sequence[Run]) -> list[dict[str, Any]]:
     return [execute_run(run) for run in runs]
 
 
-MAX_BATCH = 8
+MAX_BATCH = 16
 """Most runs in one Dask task."""
 
 
 def batch_size(n_runs: int, n_workers: int) -> int:
     """Runs per Dask task: about 8 tasks per worker at least (the last ones balance the load),
     at most :data:`MAX_BATCH` runs each (a task's scheduling costs about 10-20 ms of the
-    client's, the scheduler's and the worker's time on this machine; a 12 s run of the fused
-    loop, 0.1-1.5 s)."""
+    client's, the scheduler's and the worker's time on this machine, as much as a short run; a
+    12 s run of the fused loop, 0.1-1.5 s; a run that diverges early, a few ms)."""
     return max(1, min(MAX_BATCH, n_runs // (8 * max(1, n_workers))))
+
+
+def batches_of(runs: Sequence[Run], size: int) -> list[tuple[Run, ...]]:
+    """``runs`` in tasks of at most ``size`` runs, strided: task ``j`` holds runs ``j``,
+    ``j + n``, ``j + 2n``, ... of the ``n`` tasks, so that every task mixes the controllers
+    and grid points (neighbours in the expansion cost alike: a block of diverging runs takes
+    milliseconds, a block of completed ones seconds) and the tasks cost about the same."""
+    n = max(1, math.ceil(len(runs) / max(1, size)))
+    return [tuple(runs[j::n]) for j in range(n) if runs[j::n]]
 
 
 def _dask(missing: Sequence[Run], client: Any) -> Iterator[dict[str, Any]]:
@@ -362,7 +377,7 @@ def _dask(missing: Sequence[Run], client: Any) -> Iterator[dict[str, Any]]:
     size = batch_size(len(missing), workers)
     # The workers parse the plain scenarios (Run.resolved stays with the client).
     sent = [run.without_resolved() for run in missing]
-    batches = [tuple(sent[i : i + size]) for i in range(0, len(sent), size)]
+    batches = batches_of(sent, size)
     futures = {
         client.submit(
             execute_batch,
