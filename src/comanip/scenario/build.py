@@ -786,6 +786,13 @@ def build(sc: Scenario, cache: BuildCache | None = None) -> BuiltScenario:
     """Build a run from a resolved scenario (the plant is built on first use, see
     :class:`BuiltScenario`).
 
+    Parameters
+    ----------
+    sc : Scenario
+    cache : BuildCache, optional
+        Parts made for earlier scenarios with the same sections are reused (a study's runs);
+        the result is the same as without it, and so is every refusal.
+
     Raises
     ------
     ConfigError

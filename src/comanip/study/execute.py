@@ -9,8 +9,8 @@
   a row with status ``refused`` and the message; any other exception (a bug) is a row with
   status ``error``, not cached, so a rerun tries it again.
 * :class:`RunCache` keeps the finished rows in small JSON files, one per batch of rows the
-  client received (at most every :data:`FLUSH_INTERVAL_S`, and at the end or interruption of
-  the study), each written atomically (a temporary file renamed into place), so an interrupted
+  client received (:data:`FLUSH_INTERVAL_S` apart, and at the end or interruption of the
+  study), each written atomically (a temporary file renamed into place), so an interrupted
   or extended study only runs what is missing.
 * :func:`run_study` runs the missing runs serially (``workers=0``), on a new Dask
   ``LocalCluster`` (one single-threaded worker process each) or on an existing scheduler, with a
@@ -225,12 +225,14 @@ class RunCache:
 
 
 FLUSH_INTERVAL_S = 0.5
-"""The client writes the new rows to the cache at least this often (and when the study ends or
-is interrupted): a killed client loses at most this much of the finished work."""
+"""The client writes the rows it holds to the cache with the first row that arrives this long
+after its last write, and when the study ends or is interrupted (Ctrl-C, SIGTERM, an
+exception): a client killed outright (SIGKILL) loses only rows that arrived within this time of
+a write, at most this much wall time of finished work."""
 
 
 class _RowWriter:
-    """New rows buffered and written to the cache in one file every :data:`FLUSH_INTERVAL_S`."""
+    """New rows buffered and written to the cache in one file (:data:`FLUSH_INTERVAL_S`)."""
 
     def __init__(self, cache: RunCache) -> None:
         self.cache = cache
@@ -276,7 +278,8 @@ class StudyRunStats:
 
 OnRow = Callable[[dict[str, Any], Any], None]
 """Called with every new row and the Dask client (None when serial), after it is handed to the
-cache's writer (on disk within :data:`FLUSH_INTERVAL_S`, or when the study ends)."""
+cache's writer (on disk with the next batch, :data:`FLUSH_INTERVAL_S`, or when the study
+ends)."""
 
 
 def _progress(total: int, initial: int, enabled: bool, stream: TextIO | None) -> Any:
@@ -426,8 +429,8 @@ def run_study(
     ----------
     runs : sequence of Run
     cache : RunCache
-        Rows found there are not run again; new rows are stored there, a batch at least every
-        :data:`FLUSH_INTERVAL_S` and every row not yet stored when the study ends or is
+        Rows found there are not run again; new rows are stored there in batches
+        (:data:`FLUSH_INTERVAL_S`), and every row not yet stored when the study ends or is
         interrupted.
     workers : int
         0: serially in this process, no Dask; N > 0: a LocalCluster of N worker processes.
