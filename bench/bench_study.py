@@ -11,8 +11,10 @@ With a short ``--duration`` (0.01 s: 10 control steps, well under a millisecond 
 time per run is the fixed cost of a run: expansion, build, controller, the loop's set-up,
 metrics, the cache, Dask. ``--phases N`` also times the phases of N serial runs in this
 process (CPU ms per run: on a loaded machine the figure that carries over to a quiet one).
-``--compare-to DIR`` compares the last table with ``DIR/runs.parquet`` (e.g. the same command
-on another branch, ``--keep DIR``): identical or not, and which columns differ.
+``--metrics`` times the metrics of one completed 12 s run of brahmi2013 (12001 samples: what
+a completed run of the study costs after its loop). ``--compare-to DIR`` compares the last
+table with ``DIR/runs.parquet`` (e.g. the same command on another branch, ``--keep DIR``):
+identical or not, and which columns differ.
 
 The script runs on older comanip versions too (without the build cache: its phase is then
 timed without it), so that the same command times both sides of a change.
@@ -88,6 +90,23 @@ def phases(study: str, sets: list[str], n: int) -> None:
     print(f"  {'total per run':<55} {1e3 * total / len(runs):7.2f}")
 
 
+def metrics_time() -> None:
+    """ms of ``compute_metrics`` + ``flatten_metrics`` of a completed 12 s brahmi2013 run."""
+    import timeit
+
+    from comanip.results import compute_metrics
+    from comanip.scenario import build, load_scenario
+    from comanip.scenario.run import run_scenario
+    from comanip.study.execute import flatten_metrics
+
+    result = run_scenario(build(load_scenario("brahmi2013")), progress=False)
+    best = min(timeit.repeat(lambda: flatten_metrics(compute_metrics(result)), number=10, repeat=5))
+    print(
+        f"metrics of a completed brahmi2013 run ({result.n_samples} samples): "
+        f"{100 * best:.2f} ms (best of 5 x 10; load {os.getloadavg()[0]:.2f})"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", nargs="?", default=str(HERE / "studies" / "robustness_today.toml"))
@@ -97,7 +116,10 @@ def main() -> None:
     ap.add_argument("--keep", default=None, help="keep the last backend's output folder here")
     ap.add_argument("--phases", type=int, default=0, help="time the phases of N serial runs")
     ap.add_argument("--compare-to", default=None, help="a study folder to compare the table to")
+    ap.add_argument("--metrics", action="store_true", help="time the metrics of a 12 s run")
     a = ap.parse_args()
+    if a.metrics:
+        metrics_time()
     sets = [f"scenario.duration={a.duration!r}"] if a.duration is not None else []
     tables = {}
     print(

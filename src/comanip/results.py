@@ -294,13 +294,22 @@ def _finite_or_none(x: float) -> float | None:
 
 
 def _rms(x: FloatArray) -> float:
-    x = x[np.isfinite(x)]
+    finite = np.isfinite(x)
+    if not finite.all():
+        x = x[finite]
+    # x * x is a new contiguous array either way (the same values in the same order as after
+    # the mask's copy): the same sum, to the last bit.
     return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
 
 
 def _max_abs(x: FloatArray) -> float:
-    x = x[np.isfinite(x)]
-    return float(np.max(np.abs(x))) if x.size else math.nan
+    # A maximum is exact whatever the order: masking only when something is not finite (the
+    # mask's copy is most of the cost on a long run) gives the same value.
+    a = np.abs(x)
+    finite = np.isfinite(a)
+    if not finite.all():
+        a = a[finite]
+    return float(np.max(a)) if a.size else math.nan
 
 
 def axis_metrics(t: FloatArray, e: FloatArray, last: float = 2.0) -> dict[str, float | None]:
@@ -331,6 +340,8 @@ def _at_bounds(theta: FloatArray, lower: FloatArray, upper: FloatArray) -> int:
 
 
 def _last_finite_row(a: FloatArray) -> FloatArray | None:
+    if a.shape[0] and bool(np.all(np.isfinite(a[-1]))):
+        return np.asarray(a[-1])  # the common case, without checking every row
     flat = a.reshape(a.shape[0], -1)
     ok = np.flatnonzero(np.all(np.isfinite(flat), axis=1))
     return None if ok.size == 0 else a[int(ok[-1])]
