@@ -10,6 +10,10 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev,viz,mujoco,robots,study]'
+	# Compile the numba kernels into their on-disk cache once, here: otherwise the first
+	# `make run` pays for it, and under `make test` every pytest worker compiles the same
+	# kernels at the same time.
+	$(VENV)/bin/comanip warmup
 	touch $(STAMP)
 
 lint: $(STAMP)

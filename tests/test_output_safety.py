@@ -276,7 +276,7 @@ def test_figures_that_cannot_be_written_exit_4_with_the_data_saved(
     def full(*args: object, **kwargs: object) -> list[Path]:
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(comanip.plots, "plot_result", full)
+    monkeypatch.setattr(comanip.plots, "_write_figure", full)
     out = tmp_path / "run"
     code, _, err = _run("run", str(GOOD), *SHORT, "--out", str(out), "--formats", "png")
     assert code == EXIT_SAVE_FALLBACK

@@ -281,8 +281,9 @@ def test_plot_result_writes_every_figure(tmp_path: Path) -> None:
 
 
 def test_plot_result_in_worker_processes_writes_the_same_files(tmp_path: Path) -> None:
-    """Drawing in 2 worker processes (which read the saved result) gives byte-identical files to
-    drawing here, in figure order; PNG is the default format; a bad ``jobs`` or name is refused."""
+    """Drawing in 2 worker processes (forked with the result in memory) gives byte-identical
+    files to drawing here, in figure order; PNG is the default format; a bad ``jobs`` or name
+    is refused."""
     r = _synthetic()
     save_result(r, tmp_path / "r")
     here = plot_result(r, tmp_path / "here", names=["fig4_tracking", "errors_log", "torques"])

@@ -8,6 +8,7 @@ Commands::
     comanip plot RESULT_DIR
     comanip compare SCENARIO [--controllers paper,zhu,fixed,oracle,pd] [--out DIR] [--set ...]
     comanip sweep STUDY_OR_FILE [--out DIR] [--workers N | --scheduler ADDRESS] [--limit N]
+    comanip warmup [--jobs N]      compile the numba kernels once (the install step runs it)
 
 Global options (before or after the command): ``--debug`` shows tracebacks, ``--quiet`` hides the
 progress bar and notes.
@@ -261,6 +262,19 @@ def _parser() -> _Parser:
         "--fps", type=float, default=50.0, help="frames per simulated second (default: 50)"
     )
 
+    warm = sub.add_parser(
+        "warmup",
+        parents=[common],
+        help="compile the numba kernels into their on-disk cache (once, after installation)",
+    )
+    warm.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes compiling kernel groups at once (default: one per core)",
+    )
+
     anim = sub.add_parser(
         "animate", parents=[common], help="render the run to a video (MP4 or GIF) with matplotlib"
     )
@@ -421,16 +435,27 @@ def _cmd_run(ctx: _Context) -> int:
     check_output_dir(out, "--out" if a.out else "output directory")  # before the run
     built = _build(sc, a.scenario, plant=True)
     result = _simulate(ctx, built, a.scenario)
-    saved, save_code = _save(ctx, result, out)
-    n_fig = 0
     interrupted = _interrupt_signal(result) is not None
+    drawing = None
+    if not interrupted and not a.no_plots:
+        from comanip.plots import start_figures
+
+        # The figures are drawn (in forked workers) while the data files are written.
+        drawing = start_figures(result, formats, jobs=jobs)
+    try:
+        saved, save_code = _save(ctx, result, out)
+    except BaseException:
+        if drawing is not None:
+            drawing.cancel()
+        raise
+    n_fig = 0
     if interrupted and saved is not None:
         ctx.note(f"figures skipped; draw them with: comanip plot {saved}")
-    elif saved is not None and not a.no_plots:
-        from comanip.plots import plot_result
-
+    elif drawing is not None and saved is None:
+        drawing.cancel()
+    elif drawing is not None and saved is not None:
         try:
-            n_fig = len(plot_result(result, saved, formats, jobs=jobs))
+            n_fig = len(drawing.write(saved))
         except OSError as exc:
             print(
                 f"comanip: error: could not write the figures in {saved / 'figures'}: "
@@ -671,6 +696,19 @@ def _cmd_replay(ctx: _Context) -> int:
     return EXIT_OK
 
 
+def _cmd_warmup(ctx: _Context) -> int:
+    from comanip.warmup import warm_up
+
+    report = warm_up(jobs=_jobs(ctx.args.jobs))
+    print(
+        f"warm-up: {report.compiled} kernel signatures compiled, {report.loaded} loaded from "
+        f"the cache ({report.n_kernels} kernels, {len(report.runs)} short runs) in "
+        f"{report.wall_time_s:.1f} s",
+        file=ctx.out,
+    )
+    return EXIT_OK
+
+
 def _cmd_animate(ctx: _Context) -> int:
     from comanip.animate import write_animation
 
@@ -701,6 +739,7 @@ _COMMANDS = {
     "schema": _cmd_schema,
     "replay": _cmd_replay,
     "animate": _cmd_animate,
+    "warmup": _cmd_warmup,
 }
 
 

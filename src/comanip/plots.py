@@ -16,20 +16,23 @@
 Every time axis marks the applied events (solid vertical lines: red a release, green an attach,
 purple a payload change) and when the controller was told of them (dotted, same colour).
 
-Each is written as PNG (and PDF or SVG on request) into ``DIR/figures/``. Figures are made with
-matplotlib's object-oriented API (``matplotlib.figure.Figure``, no pyplot), so nothing needs a
-display and no global backend is changed. Drawing is most of what ``comanip run`` costs once the
-simulation is compiled (about 0.7 s a figure, almost all of it matplotlib's text layout), so
-:func:`plot_result` can draw the figures in ``jobs`` worker processes, each of which reads the
-saved result once.
+Each is written as PNG (and PDF or SVG on request: ``--formats png,pdf``) into
+``DIR/figures/``. Figures are made with matplotlib's object-oriented API
+(``matplotlib.figure.Figure``, no pyplot), so nothing needs a display and no global backend is
+changed. Drawing is most of what ``comanip run`` costs once the simulation is compiled (a few
+tenths of a second of CPU a figure, almost all of it matplotlib's tick and text layout), so each
+figure's constrained layout is solved once, directly (:func:`_solve_layout`), and
+:func:`start_figures` draws the figures in worker processes forked once the result is in memory,
+while the command writes the data files.
 """
 
 from __future__ import annotations
 
 import contextlib
-import functools
+import io
 import multiprocessing
 import os
+import signal
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -45,7 +48,6 @@ from comanip.results import (
     AXES_6D,
     SimResult,
     default_file_mode,
-    load_result,
     orientation_error,
 )
 
@@ -53,9 +55,11 @@ __all__ = [
     "DEFAULT_FORMATS",
     "EVENT_FIGURES",
     "FIGURES",
+    "FigureDrawing",
     "plot_comparison",
     "plot_result",
     "save_figure",
+    "start_figures",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -619,30 +623,189 @@ EVENT_FIGURES: dict[str, Callable[[SimResult], Figure]] = {
 
 
 DEFAULT_FORMATS = ("png",)
-"""Figure formats written unless others are asked for (PDF doubles the drawing time)."""
+"""Figure formats written unless others are asked for (``--formats png,pdf`` adds PDF, which
+doubles the drawing time)."""
+
+# The figures that take longest to draw first, so that a pool of workers ends together.
+_SLOWEST_FIRST = ("theta_hat", "fig3_path", "fig4_tracking", "grasp_residual", "fig5_errors")
+
+
+def _solve_layout(fig: Figure) -> None:
+    """Solve ``fig``'s constrained layout once, at the dpi it is saved at, and freeze it.
+
+    ``savefig`` of a figure with a layout engine draws it twice -- once with drawing disabled
+    to place the axes, once for real -- and lays it out (two passes over every axis' ticks and
+    labels) inside the first. Solving the layout directly on an Agg canvas at the saving dpi
+    gives the same positions (the PNG is the same pixel for pixel) without the disabled draw,
+    and the frozen layout serves every further format.
+    """
+    engine = fig.get_layout_engine()
+    if engine is None or not fig.axes:
+        return
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig.set_dpi(_DPI)
+    FigureCanvasAgg(fig).get_renderer()  # type: ignore[no-untyped-call]
+    engine.execute(fig)
+    fig.set_layout_engine("none")
+
+
+def _figure_bytes(fig: Figure, formats: Iterable[str]) -> list[tuple[str, bytes]]:
+    """``(format, file content)`` of ``fig`` for every format."""
+    _solve_layout(fig)
+    out = []
+    for fmt in formats:
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, dpi=_DPI)
+        out.append((fmt, buf.getvalue()))
+    return out
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``path`` through a temporary file in its folder (a reader never sees half a file)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, default_file_mode())  # mkstemp creates 0600
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _write_figure(base: Path, files: Sequence[tuple[str, bytes]]) -> list[Path]:
+    base.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for fmt, data in files:
+        path = base.with_suffix(f".{fmt}")
+        _write_atomic(path, data)
+        out.append(path)
+    return out
 
 
 def save_figure(fig: Figure, base: Path, formats: Iterable[str] = DEFAULT_FORMATS) -> list[Path]:
     """Write ``fig`` as ``base.FORMAT`` for every format, each atomically."""
-    out = []
-    base.parent.mkdir(parents=True, exist_ok=True)
-    for n, fmt in enumerate(formats):
-        if n == 1:
-            # The layout is solved by the first save; freezing it halves the cost of the next.
-            fig.set_layout_engine("none")
-        path = base.with_suffix(f".{fmt}")
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{fmt}", dir=path.parent)
-        os.close(fd)
+    return _write_figure(base, _figure_bytes(fig, formats))
+
+
+def _chosen(result: SimResult, names: Iterable[str] | None) -> list[str]:
+    makers = {**FIGURES, **EVENT_FIGURES}
+    default = list(FIGURES) + (list(EVENT_FIGURES) if _events(result) else [])
+    chosen = list(names if names is not None else default)
+    for name in chosen:
+        if name not in makers:
+            raise ValueError(f"names: unknown figure {name!r} (allowed: {', '.join(makers)})")
+    return chosen
+
+
+# The result a forked pool's workers draw from: set just before the fork, inherited by the
+# workers (copy-on-write), never pickled.
+_FORKED_RESULT: SimResult | None = None
+
+
+def _worker_init() -> None:
+    # Ctrl-C goes to the whole process group: the parent handles it (and ends the pool); a
+    # worker neither prints a traceback nor outlives it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _draw_forked(name: str, formats: tuple[str, ...]) -> list[tuple[str, bytes]]:
+    """Worker of :class:`FigureDrawing`: figure ``name`` of the inherited result, as bytes."""
+    assert _FORKED_RESULT is not None  # set by the parent before forking
+    return _figure_bytes({**FIGURES, **EVENT_FIGURES}[name](_FORKED_RESULT), formats)
+
+
+class FigureDrawing:
+    """The figures of one result being drawn, started by :func:`start_figures`.
+
+    With more than one job the figures are drawn by worker processes forked from this one
+    once the result is in memory (they inherit it and matplotlib, already imported, so no
+    worker imports or reads anything), while this process goes on -- e.g. writing the data
+    files; :meth:`write` waits for them and writes the files. With one job, or where ``fork``
+    is not available, :meth:`write` draws them here. Either way each figure is drawn the same
+    way, so the files are the same whatever the number of jobs.
+    """
+
+    def __init__(
+        self, result: SimResult, formats: Sequence[str], names: Sequence[str], jobs: int
+    ) -> None:
+        self._result = result
+        self._formats = tuple(formats)
+        self._names = list(names)
+        self._pool: Any = None
+        self._pending: dict[str, Any] = {}
+        workers = min(jobs, len(self._names))
+        if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+            global _FORKED_RESULT
+            rank = {n: r for r, n in enumerate(_SLOWEST_FIRST)}
+            order = sorted(self._names, key=lambda n: rank.get(n, len(rank)))
+            _FORKED_RESULT = result
+            try:
+                # With "fork" the pool forks all its workers at the first submit, before it
+                # starts its manager thread: no thread of the pool is copied half-way.
+                self._pool = ProcessPoolExecutor(
+                    workers,
+                    mp_context=multiprocessing.get_context("fork"),
+                    initializer=_worker_init,
+                )
+                self._pending = {
+                    n: self._pool.submit(_draw_forked, n, self._formats) for n in order
+                }
+            finally:
+                _FORKED_RESULT = None  # the workers have their copy; this process needs none
+
+    def write(self, directory: str | os.PathLike[str]) -> list[Path]:
+        """Wait for the figures and write them into ``directory/figures``; the paths, in
+        figure order.
+
+        Raises
+        ------
+        OSError
+            If a file cannot be written (the other workers are stopped).
+        """
+        out_dir = Path(directory) / "figures"
         try:
-            fig.savefig(tmp, format=fmt, dpi=_DPI)
-            os.chmod(tmp, default_file_mode())  # mkstemp creates 0600
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
-        out.append(path)
-    return out
+            written: list[Path] = []
+            for name in self._names:
+                if self._pool is not None:
+                    files = self._pending[name].result()
+                else:
+                    figure = {**FIGURES, **EVENT_FIGURES}[name](self._result)
+                    files = _figure_bytes(figure, self._formats)
+                written += _write_figure(out_dir / name, files)
+            return written
+        finally:
+            self.cancel()
+
+    def cancel(self) -> None:
+        """Stop the workers: figures not started are dropped, those being drawn finished and
+        dropped (a figure takes a fraction of a second)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+def start_figures(
+    result: SimResult,
+    formats: Sequence[str] = DEFAULT_FORMATS,
+    names: Iterable[str] | None = None,
+    jobs: int = 1,
+) -> FigureDrawing:
+    """Start drawing the figures of :func:`plot_result` (in ``jobs`` forked workers); write
+    them with :meth:`FigureDrawing.write` (or drop them with :meth:`FigureDrawing.cancel`).
+
+    Raises
+    ------
+    ValueError
+        If ``jobs < 1`` or a name is not a figure.
+    """
+    if jobs < 1:
+        raise ValueError(f"jobs: expected an integer >= 1, got {jobs}")
+    chosen = _chosen(result, names) if result.n_samples else []
+    return FigureDrawing(result, formats, chosen, jobs)
 
 
 def plot_result(
@@ -659,59 +822,18 @@ def plot_result(
     ----------
     result : SimResult
     directory : path
-        The result's folder. With ``jobs > 1`` it must hold the saved result
-        (:func:`comanip.results.save_result`): the workers read it from there rather than
-        receiving a pickled copy.
+        The result's folder.
     formats : sequence of str
         File formats (``png``, ``pdf``, ``svg``).
     names : iterable of str, optional
         Only these figures.
     jobs : int
-        Worker processes drawing the figures (1: in this process). Each figure is drawn by one
-        worker, so the files are the same whatever ``jobs``.
+        Processes drawing the figures (1: this one; more: workers forked from this one, see
+        :class:`FigureDrawing`). Each figure is drawn the same way whatever ``jobs``.
 
     A run with no samples gets no figures. Returns the paths written, in figure order.
     """
-    if jobs < 1:
-        raise ValueError(f"jobs: expected an integer >= 1, got {jobs}")
-    if result.n_samples == 0:
-        return []
-    out_dir = Path(directory) / "figures"
-    makers = {**FIGURES, **EVENT_FIGURES}
-    default = list(FIGURES) + (list(EVENT_FIGURES) if _events(result) else [])
-    chosen = list(names if names is not None else default)
-    for name in chosen:
-        if name not in makers:
-            raise ValueError(f"names: unknown figure {name!r} (allowed: {', '.join(makers)})")
-    workers = min(jobs, len(chosen))
-    if workers <= 1:
-        written: list[Path] = []
-        for name in chosen:
-            written += save_figure(makers[name](result), out_dir / name, formats)
-        return written
-    out_dir.mkdir(parents=True, exist_ok=True)
-    # "spawn": a fresh interpreter per worker, so no lock or thread of this process (a progress
-    # bar's monitor, a compiled kernel's pool) is inherited half-held as a fork would.
-    context = multiprocessing.get_context("spawn")
-    source = str(Path(directory))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [
-            pool.submit(_draw_saved, source, name, str(out_dir), tuple(formats)) for name in chosen
-        ]
-        return [Path(p) for f in futures for p in f.result()]
-
-
-@functools.lru_cache(maxsize=1)
-def _saved_result(directory: str) -> SimResult:
-    """The result saved in ``directory``, read once per worker process."""
-    return load_result(directory)
-
-
-def _draw_saved(directory: str, name: str, out_dir: str, formats: tuple[str, ...]) -> list[str]:
-    """Worker of :func:`plot_result`: draw figure ``name`` of the result saved in ``directory``."""
-    result = _saved_result(directory)
-    fig = {**FIGURES, **EVENT_FIGURES}[name](result)
-    return [str(p) for p in save_figure(fig, Path(out_dir) / name, formats)]
+    return start_figures(result, formats, names, jobs).write(directory)
 
 
 def fig_comparison(results: Mapping[str, SimResult]) -> Figure:

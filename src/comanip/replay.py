@@ -37,7 +37,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from comanip.errors import ConfigError
 from comanip.results import AXES
@@ -88,8 +87,33 @@ def _b64(a: NDArray[Any], dtype: str = "<f4") -> str:
 
 
 def _quat(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(x, y, z, w) of rotation matrices, three.js's order."""
-    return np.asarray(Rotation.from_matrix(R).as_quat())
+    """(x, y, z, w) of rotation matrices ``R`` (shape (n, 3, 3)), three.js's order.
+
+    Shepperd's method, branch for branch the one of ``scipy.spatial.transform.Rotation
+    .from_matrix(R).as_quat()`` (the largest of the diagonal entries and the trace picks the
+    component computed from it, so the same sign of the quaternion), written here so that a
+    replay does not import ``scipy.spatial`` (about half a second).
+    """
+    m = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    trace = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    decision = np.column_stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], trace])
+    choice = np.argmax(decision, axis=1)
+    q = np.empty((m.shape[0], 4))
+    on_trace = choice == 3
+    t = np.nonzero(on_trace)[0]
+    q[t, 0] = m[t, 2, 1] - m[t, 1, 2]
+    q[t, 1] = m[t, 0, 2] - m[t, 2, 0]
+    q[t, 2] = m[t, 1, 0] - m[t, 0, 1]
+    q[t, 3] = 1.0 + trace[t]
+    d = np.nonzero(~on_trace)[0]
+    i = choice[d]
+    j = (i + 1) % 3
+    k = (j + 1) % 3
+    q[d, i] = 1.0 - trace[d] + 2.0 * m[d, i, i]
+    q[d, j] = m[d, j, i] + m[d, i, j]
+    q[d, k] = m[d, k, i] + m[d, i, k]
+    q[d, 3] = m[d, k, j] - m[d, j, k]
+    return np.asarray(q / np.linalg.norm(q, axis=1, keepdims=True))
 
 
 def replay_data(scene: ReplayScene, fps: float = DEFAULT_FPS) -> dict[str, Any]:

@@ -814,10 +814,12 @@ def _csv_text(result: SimResult) -> str:
         cols.append(tau)
     table = np.concatenate(cols, axis=1)
     buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(header)
-    for row in table:
-        writer.writerow([repr(float(v)) for v in row])
+    csv.writer(buf, lineterminator="\n").writerow(header)  # quotes a name that needs it
+    # Every value as repr(float): the shortest text that reads back as the same double. One
+    # %-format per row does the 12000 x 21 reprs of the reference run in C, about twice as
+    # fast as a csv.writer fed a list per row (the text is the same).
+    row_format = ",".join(["%r"] * table.shape[1]) + "\n"
+    buf.write("".join([row_format % tuple(row) for row in table.tolist()]))
     return buf.getvalue()
 
 
