@@ -39,6 +39,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
@@ -647,7 +648,12 @@ def _solve_layout(fig: Figure) -> None:
     fig.set_dpi(_DPI)
     FigureCanvasAgg(fig).get_renderer()  # type: ignore[no-untyped-call]
     engine.execute(fig)
-    fig.set_layout_engine("none")
+    # No engine at all (not "none", whose placeholder engine still makes savefig pre-draw):
+    # the positions just solved stay. None means no engine unless the rc asks for one.
+    with matplotlib.rc_context(
+        {"figure.autolayout": False, "figure.constrained_layout.use": False}
+    ):
+        fig.set_layout_engine(None)
 
 
 def _figure_bytes(fig: Figure, formats: Iterable[str]) -> list[tuple[str, bytes]]:
