@@ -3,9 +3,10 @@
 Commands::
 
     comanip run SCENARIO_OR_FILE [--controller NAME] [--out DIR] [--set key=value ...]
+                [--formats png,pdf] [--jobs N] [--no-plots]
     comanip list
     comanip validate FILE [--set key=value ...]
-    comanip plot RESULT_DIR
+    comanip plot RESULT_DIR [--formats png,pdf] [--jobs N]
     comanip compare SCENARIO [--controllers paper,zhu,fixed,oracle,pd] [--out DIR] [--set ...]
     comanip sweep STUDY_OR_FILE [--out DIR] [--workers N | --scheduler ADDRESS] [--limit N]
     comanip warmup [--jobs N]      compile the numba kernels once (the install step runs it)
@@ -28,9 +29,13 @@ The output directory of ``run`` (``--out``, default ``results/<scenario name>`` 
 a safe folder name) is replaced as a whole by a new run; an existing directory that holds
 anything but a comanip result is refused.
 
+Figures are PNG unless ``--formats`` asks for more (``png,pdf``; ``svg``), drawn by ``--jobs``
+processes (default one per core) forked once the run is in memory, while ``run`` writes the
+data files.
+
 Only the standard library is imported at start-up; ``--help``, ``list`` and ``validate`` never
 load Pinocchio or matplotlib (except ``validate`` of a scenario with a URDF robot, whose file is
-read by Pinocchio's parser).
+read by Pinocchio's parser); ``run --no-plots`` and ``replay`` never load matplotlib.
 """
 
 from __future__ import annotations
@@ -706,6 +711,8 @@ def _cmd_warmup(ctx: _Context) -> int:
         f"{report.wall_time_s:.1f} s",
         file=ctx.out,
     )
+    for reason in report.skipped:
+        ctx.note(f"warm-up run skipped: {reason}")
     return EXIT_OK
 
 

@@ -91,6 +91,9 @@ class WarmupReport:
     wall_time_s : float
     runs : tuple of str
         ``scenario/controller`` of every warm-up run.
+    skipped : tuple of str
+        Runs that could not be built here, with the reason (a scenario that needs an optional
+        extra that is not installed): their kernels compile on first use instead.
     """
 
     n_kernels: int
@@ -98,6 +101,7 @@ class WarmupReport:
     loaded: int
     wall_time_s: float
     runs: tuple[str, ...]
+    skipped: tuple[str, ...] = ()
 
 
 def kernel_dispatchers() -> list[tuple[str, Any]]:
@@ -123,23 +127,32 @@ def _cache_counts() -> tuple[int, int]:
     return misses, hits
 
 
-def _run_group(group: str) -> tuple[int, int, list[str]]:
-    """Run the warm-up runs of ``group`` in this process; (compiled, loaded, run labels)."""
+def _run_group(group: str) -> tuple[int, int, list[str], list[str]]:
+    """Run the warm-up runs of ``group`` in this process; (compiled, loaded, run labels,
+    skipped runs with the reason)."""
+    from comanip.errors import ComanipError
     from comanip.scenario import build, load_scenario, with_controller
     from comanip.scenario.run import run_scenario
 
-    labels = []
+    labels, skipped = [], []
     for scenario, controller, overrides in WARM_RUNS[group]:
-        period = load_scenario(scenario).scenario.control_period
-        sc = load_scenario(scenario, [f"scenario.duration={_STEPS * period!r}", *overrides])
-        if controller is not None:
-            sc, _ = with_controller(sc, controller)
-        result = run_scenario(build(sc), progress=False)
+        label = f"{scenario}/{controller or 'own controller'}"
+        try:
+            period = load_scenario(scenario).scenario.control_period
+            sc = load_scenario(scenario, [f"scenario.duration={_STEPS * period!r}", *overrides])
+            if controller is not None:
+                sc, _ = with_controller(sc, controller)
+            built = build(sc)
+            _ = built.initial_state
+        except ComanipError as exc:  # e.g. an optional extra (robots, for ur5_pair) missing
+            skipped.append(f"{label}: {exc}")
+            continue
+        result = run_scenario(built, progress=False)
         if result.n_samples == 0:  # pragma: no cover - a run that cannot start is a bug
-            raise RuntimeError(f"warm-up run {scenario}/{controller} recorded nothing")
-        labels.append(f"{scenario}/{controller or sc.controller.name}")
+            raise RuntimeError(f"warm-up run {label} recorded nothing")
+        labels.append(label)
     misses, hits = _cache_counts()
-    return misses, hits, labels
+    return misses, hits, labels, skipped
 
 
 def warm_up(jobs: int = 1, groups: Sequence[str] = GROUPS) -> WarmupReport:
@@ -180,6 +193,7 @@ def warm_up(jobs: int = 1, groups: Sequence[str] = GROUPS) -> WarmupReport:
         loaded=sum(p[1] for p in parts),
         wall_time_s=time.perf_counter() - t0,
         runs=tuple(label for p in parts for label in p[2]),
+        skipped=tuple(reason for p in parts for reason in p[3]),
     )
 
 
