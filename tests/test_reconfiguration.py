@@ -754,11 +754,12 @@ def test_event_figures_mark_the_events(tmp_path: Path, monkeypatch: pytest.Monke
 
     saved: list[str] = []
 
-    def record(fig: Any, base: Path, formats: Any = ("png",)) -> list[Path]:
-        saved.append(base.name)  # the figure is made; writing it is not what is tested here
+    def record(base: Path, files: Any) -> list[Path]:
+        saved.append(base.name)  # the figure is made; drawing it is not what is tested here
         return [base]
 
-    monkeypatch.setattr(plots, "save_figure", record)
+    monkeypatch.setattr(plots, "_figure_bytes", lambda fig, formats: [])
+    monkeypatch.setattr(plots, "_write_figure", record)
     ev = {"time": 4.0, "kind": "release", "robot": 1, "detection_delay": 0.1}
     r = _synthetic([ev], [{"time": 4.1, "kind": "release", "robot": 1}])
     plot_result(r, tmp_path, formats=("png",))
