@@ -34,6 +34,7 @@ import multiprocessing
 import os
 import signal
 import tempfile
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -751,15 +752,22 @@ class FigureDrawing:
             _FORKED_RESULT = result
             try:
                 # With "fork" the pool forks all its workers at the first submit, before it
-                # starts its manager thread: no thread of the pool is copied half-way.
-                self._pool = ProcessPoolExecutor(
-                    workers,
-                    mp_context=multiprocessing.get_context("fork"),
-                    initializer=_worker_init,
-                )
-                self._pending = {
-                    n: self._pool.submit(_draw_forked, n, self._formats) for n in order
-                }
+                # starts its manager thread: no thread of the pool is copied half-way. The
+                # other threads of this process are OpenBLAS's idle workers (which have fork
+                # handlers) and at most a finished progress bar's monitor; a worker uses
+                # neither, so Python >= 3.12's warning about threads at a fork does not apply.
+                with warnings.catch_warnings():
+                    warnings.filterwarnings(
+                        "ignore", r".*fork\(\) may lead to deadlocks", DeprecationWarning
+                    )
+                    self._pool = ProcessPoolExecutor(
+                        workers,
+                        mp_context=multiprocessing.get_context("fork"),
+                        initializer=_worker_init,
+                    )
+                    self._pending = {
+                        n: self._pool.submit(_draw_forked, n, self._formats) for n in order
+                    }
             finally:
                 _FORKED_RESULT = None  # the workers have their copy; this process needs none
 
