@@ -3,11 +3,13 @@
 Commands::
 
     comanip run SCENARIO_OR_FILE [--controller NAME] [--out DIR] [--set key=value ...]
+                [--formats png,pdf] [--jobs N] [--no-plots]
     comanip list
     comanip validate FILE [--set key=value ...]
-    comanip plot RESULT_DIR
+    comanip plot RESULT_DIR [--formats png,pdf] [--jobs N]
     comanip compare SCENARIO [--controllers paper,zhu,fixed,oracle,pd] [--out DIR] [--set ...]
     comanip sweep STUDY_OR_FILE [--out DIR] [--workers N | --scheduler ADDRESS] [--limit N]
+    comanip warmup [--jobs N]      compile the numba kernels once (the install step runs it)
 
 Global options (before or after the command): ``--debug`` shows tracebacks, ``--quiet`` hides the
 progress bar and notes.
@@ -27,9 +29,13 @@ The output directory of ``run`` (``--out``, default ``results/<scenario name>`` 
 a safe folder name) is replaced as a whole by a new run; an existing directory that holds
 anything but a comanip result is refused.
 
+Figures are PNG unless ``--formats`` asks for more (``png,pdf``; ``svg``), drawn by ``--jobs``
+processes (default one per core) forked once the run is in memory, while ``run`` writes the
+data files.
+
 Only the standard library is imported at start-up; ``--help``, ``list`` and ``validate`` never
 load Pinocchio or matplotlib (except ``validate`` of a scenario with a URDF robot, whose file is
-read by Pinocchio's parser).
+read by Pinocchio's parser); ``run --no-plots`` and ``replay`` never load matplotlib.
 """
 
 from __future__ import annotations
@@ -261,6 +267,19 @@ def _parser() -> _Parser:
         "--fps", type=float, default=50.0, help="frames per simulated second (default: 50)"
     )
 
+    warm = sub.add_parser(
+        "warmup",
+        parents=[common],
+        help="compile the numba kernels into their on-disk cache (once, after installation)",
+    )
+    warm.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes compiling kernel groups at once (default: one per core)",
+    )
+
     anim = sub.add_parser(
         "animate", parents=[common], help="render the run to a video (MP4 or GIF) with matplotlib"
     )
@@ -421,16 +440,27 @@ def _cmd_run(ctx: _Context) -> int:
     check_output_dir(out, "--out" if a.out else "output directory")  # before the run
     built = _build(sc, a.scenario, plant=True)
     result = _simulate(ctx, built, a.scenario)
-    saved, save_code = _save(ctx, result, out)
-    n_fig = 0
     interrupted = _interrupt_signal(result) is not None
+    drawing = None
+    if not interrupted and not a.no_plots:
+        from comanip.plots import start_figures
+
+        # The figures are drawn (in forked workers) while the data files are written.
+        drawing = start_figures(result, formats, jobs=jobs)
+    try:
+        saved, save_code = _save(ctx, result, out)
+    except BaseException:
+        if drawing is not None:
+            drawing.cancel()
+        raise
+    n_fig = 0
     if interrupted and saved is not None:
         ctx.note(f"figures skipped; draw them with: comanip plot {saved}")
-    elif saved is not None and not a.no_plots:
-        from comanip.plots import plot_result
-
+    elif drawing is not None and saved is None:
+        drawing.cancel()
+    elif drawing is not None and saved is not None:
         try:
-            n_fig = len(plot_result(result, saved, formats, jobs=jobs))
+            n_fig = len(drawing.write(saved))
         except OSError as exc:
             print(
                 f"comanip: error: could not write the figures in {saved / 'figures'}: "
@@ -671,6 +701,21 @@ def _cmd_replay(ctx: _Context) -> int:
     return EXIT_OK
 
 
+def _cmd_warmup(ctx: _Context) -> int:
+    from comanip.warmup import warm_up
+
+    report = warm_up(jobs=_jobs(ctx.args.jobs))
+    print(
+        f"warm-up: {report.compiled} kernel signatures compiled, {report.loaded} loaded from "
+        f"the cache ({report.n_kernels} kernels, {len(report.runs)} short runs) in "
+        f"{report.wall_time_s:.1f} s",
+        file=ctx.out,
+    )
+    for reason in report.skipped:
+        ctx.note(f"warm-up run skipped: {reason}")
+    return EXIT_OK
+
+
 def _cmd_animate(ctx: _Context) -> int:
     from comanip.animate import write_animation
 
@@ -701,6 +746,7 @@ _COMMANDS = {
     "schema": _cmd_schema,
     "replay": _cmd_replay,
     "animate": _cmd_animate,
+    "warmup": _cmd_warmup,
 }
 
 
