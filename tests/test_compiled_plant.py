@@ -467,6 +467,53 @@ def test_command_line_backend_switch(tmp_path):
     assert err.getvalue().count("\n") == 1 and "--backend" in err.getvalue()
 
 
+# ---------------------------------------------------------------------------- 4×4 algebra
+def _lower(A):
+    return [A[r, c] for r in range(4) for c in range(r + 1)]
+
+
+def test_scalar_4x4_inverse_condition_and_solve_equal_numpy():
+    """The straight-line 4×4 kernels of the elimination against numpy: the reciprocal 1-norm
+    condition number of B = D A D (D = diag(d)^-½) from numpy.linalg.cond, the inverse
+    against numpy's inverse of the well-scaled B, the Cholesky solve by its residual (backward
+    stable); 0 / not ok for matrices that are not positive definite (indefinite, NaN, a
+    non-positive scaling entry)."""
+    from comanip.compiled._kernels import _spd4_inverse_rcond, _spd4_solve
+
+    rng = np.random.default_rng(12)
+    for k in range(200):
+        C = rng.normal(size=(4, 4)) * 10.0 ** rng.uniform(-3, 3, size=(4, 1))
+        A = C @ C.T + 10.0 ** rng.uniform(-10, 0) * np.diag(np.diag(C @ C.T))
+        d = np.diag(A) * rng.uniform(1.0, 3.0, size=4)
+        *inv, rc = _spd4_inverse_rcond(*_lower(A), *d)
+        D = np.diag(d**-0.5)
+        B = D @ A @ D
+        rc_ref = 1.0 / np.linalg.cond(B, 1)
+        if rc_ref > 1e-8:
+            assert rc == pytest.approx(rc_ref, rel=1e-6), k
+            Dinv = np.diag(d**0.5)
+            inv_B = Dinv @ np.array([[inv[max(r, c) * (max(r, c) + 1) // 2 + min(r, c)]
+                                      for c in range(4)] for r in range(4)]) @ Dinv  # fmt: skip
+            ref = np.linalg.inv(B)
+            assert np.max(np.abs(inv_B - ref)) <= 1e-14 / rc_ref * np.max(np.abs(ref)), k
+        else:
+            assert rc < 1e-6, k
+        r = rng.normal(size=4)
+        *x, ok = _spd4_solve(*_lower(A), *r)
+        assert ok
+        x = np.array(x)
+        res = np.max(np.abs(A @ x - r))
+        assert res <= 1e-13 * (np.max(np.abs(A)) * np.max(np.abs(x)) + np.max(np.abs(r))), k
+    indefinite = np.diag([1.0, 2.0, -0.5, 3.0])
+    assert _spd4_inverse_rcond(*_lower(indefinite), 1.0, 2.0, 0.5, 3.0)[-1] == 0.0
+    assert not _spd4_solve(*_lower(indefinite), 1.0, 1.0, 1.0, 1.0)[-1]
+    nan = np.eye(4)
+    nan[2, 1] = nan[1, 2] = np.nan
+    assert _spd4_inverse_rcond(*_lower(nan), 1.0, 1.0, 1.0, 1.0)[-1] == 0.0
+    assert _spd4_inverse_rcond(*_lower(np.eye(4)), 1.0, 0.0, 1.0, 1.0)[-1] == 0.0
+    assert _spd4_inverse_rcond(*_lower(np.eye(4)), 1.0, 1.0, 1.0, 1.0)[-1] == 1.0
+
+
 # ---------------------------------------------------------------------------- independence
 def test_compiled_plant_and_controllers_share_no_module():
     """comanip.compiled is plant-side: it imports nothing of comanip.control, and no

@@ -14,17 +14,20 @@ slip) plus serial chain, the 4-DoF task rows (x, y, z, ω_z) of the grasp frame 
 Baumgarte-stabilised grasp constraints ``J_i ζ̇_i − W_iᵀ dV_o = γ_i``. The per-robot terms come
 from the rigid-body algorithms themselves (:mod:`comanip.compiled._kernels`: a forward pass of
 velocities and velocity-product accelerations, composite rigid bodies for M_r, Newton–Euler for
-b_r, all about the platform origin), not from Pinocchio and not from the controllers' code.
+b_r, all about the platform origin and in the platform's axes, where M_r and b_r do not depend
+on the platform's pose; the task rows are rotated into the world at the end), not from
+Pinocchio and not from the controllers' code.
 
 The closed-chain solve: elimination onto the payload
 ----------------------------------------------------
-With ``X_i = M_i⁻¹ [J_iᵀ | h_i]`` (one Cholesky per robot, h_i = Bᵀτ_i − b_r,i), the grasp rows
+With ``X_i = M_i⁻¹ [J_iᵀ | h_i]`` (h_i = Bᵀτ_i − b_r,i; one pass over the rows of M_i = L Lᵀ
+gives L, ``Y = L⁻¹Jᵀ``, ``z = L⁻¹h`` and ``A_i = YᵀY``, ``J M⁻¹ h = Yᵀz``), the grasp rows
 read ``A_i f_i + W_iᵀ a = c_i`` with ``A_i = J_i M_i⁻¹ J_iᵀ``, ``c_i = J_i M_i⁻¹ h_i − γ_i`` and
 a = dV_o, and the object ``M_o a − Σ W_i f_i = −b_o``. Every attached robot whose A_i is well
 conditioned (reciprocal condition number ≥ ``max(ARM_RCOND = 1e-4, singularity_tolerance)``,
-exact 1-norm from its explicit 4×4 inverse, after scaling by ``diag(A_i + W_iᵀ M_o⁻¹ W_i)^-½``:
-relative to the object's mobility, because scaling by A_i's own diagonal would hide a direction
-the arm cannot move in at all) is eliminated,
+exact 1-norm from its explicit 4×4 inverse, straight-line scalar code, after scaling by
+``diag(A_i + W_iᵀ M_o⁻¹ W_i)^-½``: relative to the object's mobility, because scaling by A_i's
+own diagonal would hide a direction the arm cannot move in at all) is eliminated,
 ``f_i = A_i⁻¹ (c_i − W_iᵀ a)``, into the payload's Schur complement::
 
     K a = r,    K = M_o + Σ_i W_i A_i⁻¹ W_iᵀ,    r = Σ_i W_i A_i⁻¹ c_i − b_o
@@ -63,6 +66,10 @@ zero-order hold over a control period), callable from another njit function:
   ``P.q_off``); U: (N, 2 + n_max) with ``U[i, :2 + n_i] = Bᵀτ_i`` (``P.wheel`` maps the
   wheel torques; saturation is the caller's); att: (N,) int64 0/1; method 0 = RK4,
   1 = semi-implicit Euler.
+* The loop over the steps runs inside one compiled function: a fused loop that can take
+  several plant steps per control step should call ``plant_advance`` once with ``n_steps``
+  rather than ``step`` n times (each call updates the reference counts of its array
+  arguments, an atomic operation each).
 * On status != 0 (``_kernels.MASS_NOT_PD``, ``CHAIN_SINGULAR`` with info = rcond,
   ``NOT_FINITE``) y holds the state at the start of the failing step ``steps_done``; the
   caller raises (the Python layer's messages are :meth:`CompiledPlant._raise`'s).
@@ -75,8 +82,12 @@ A 6-DoF payload
 The per-robot kernel already computes the full grasp-frame rotation and the body recursion; a
 6-DoF payload adds the angular rows (ω_x, ω_y) to J and J̇ζ, the 6×6 object block with its
 gyroscopic term, the 6-D W_i and the rotation-matrix pose residual, with k = 6 in place of K in
-``evaluate``/``_accumulate``/``_dense_fallback``. The elimination is unchanged (A_i and K become
-6×6). That is a second ``evaluate`` kernel selected by ``payload.task_dim``; not done yet.
+``_evaluate``/``_dense_fallback`` and 6×6 versions of the scalar ``_spd4_*`` helpers (A_i and
+K become 6×6; the elimination is unchanged). The rows are cheap in ``_robot_terms``: J's
+angular rows are the arm columns' axes a_k (0 for prismatic) and ẑ for ω, all in the
+platform's axes like the x, y rows and rotated by R_z(θ) at the end; the angular part of J̇ζ
+is (lx, ly, lz), the last body's α carried by the forward pass (only lz is stored today). That
+is a second ``_evaluate`` kernel selected by ``payload.task_dim``; not done yet.
 """
 
 from __future__ import annotations

@@ -6,27 +6,42 @@ descriptions by :func:`comanip.compiled.plant.build_params`) and the scratch arr
 Conventions of the per-robot recursion (one robot, written from the rigid-body algorithms and
 not from Pinocchio or the controllers):
 
-* every vector is world-aligned and positions are relative to the platform origin O_p =
-  (x, y, 0): the dynamics are invariant under planar translation, and a reference point on the
-  robot keeps the lever arms short (no cancellation far from the world origin);
-* body 0 is the platform (rotation R_z(θ)), body k = 1..n the link moved by arm joint k;
+* every vector is in the platform's axes P and positions are relative to the platform origin
+  O_p = (x, y, 0): the dynamics are invariant under planar translation and under rotation
+  about the vertical (gravity is vertical), so M_r and b_r do not depend on (x, y, θ); a
+  reference point on the robot keeps the lever arms short (no cancellation far from the world
+  origin); only the task rows x, y of J and J̇ζ and the grasp pose are rotated into the world,
+  by R_z(θ), at the end;
+* body 0 is the platform (rotation I in its own axes), body k = 1..n the link moved by arm
+  joint k;
 * the forward pass gives each body's rotation R_k, its frame origin p_k, angular velocity ω_k,
   and the classical accelerations at ζ̇ = 0 (α_k, a_k of the origin) -- the velocity-product
   terms; the reduced velocity ζ = (v, ω, q̇) enters through the platform twist
-  (ω_0 = ω ẑ, v_0 = v e_x(θ), a_0 = ω_0 × v_0: ζ's components are constant in P) and q̇;
+  (ω_0 = ω ẑ, v_0 = v e_x, a_0 = ω_0 × v_0: ζ's components are constant in P) and q̇;
 * columns of the motion subspace ("partial velocities", Kane) at O_p, one per entry of ζ:
-  (0, e_x) for v, (ẑ, 0) for ω, (a_k, p_k × a_k) for a revolute joint with world axis a_k,
+  (0, e_x) for v, (ẑ, 0) for ω, (a_k, p_k × a_k) for a revolute joint with axis a_k,
   (0, a_k) for a prismatic one; column j moves the bodies from β(j) on (β = 0 for v and ω);
 * mass matrix by the composite-rigid-body algorithm: with all inertias about the common point
   O_p the composite inertia of bodies k..n is a plain sum of (m, h = m c, I_O), and
-  ``M_ij = s_iᵀ I^c_{β(j)} s_j`` (i ≤ j);
+  ``M_ij = s_iᵀ I^c_{β(j)} s_j`` (i ≤ j; the constant columns of v and ω reduce to entries
+  of the composite: M_00 = m, M_01 = −h_y, M_11 = I_zz, M_0j = L_x, M_1j = H_z);
 * bias by recursive Newton–Euler at ζ̇ = 0 with gravity: body wrenches
   ``F_b = m_b (a_c,b − g)``, ``N_b = I_b α_b + ω_b × I_b ω_b`` moved to O_p and summed from the
   tip down, ``b_j = s_jᵀ (N^c_{β(j)}, F^c_{β(j)})``.
 
+Compiled structure (run time and compile time, measured): one evaluation is
+:func:`_evaluate` (the robots and the elimination), then :func:`_finish` (wrenches and ζ̇),
+neither calling another compiled function (the per-robot recursion is inlined by numba, the
+4×4 algebra is straight-line scalar code LLVM keeps in registers), because a call's error
+path keeps numba from pruning the reference counts of every array argument of the caller (an
+atomic operation each, at every call); the dense fallback runs between the two, called by
+the integrator (:func:`_fallback`) only when :func:`_evaluate` returns :data:`FALLBACK`.
+The integrators' loop over steps is inside one function (:func:`_advance`), so its arguments
+are counted once per call. The wrappers taking the Params/Workspace tuples only unpack them.
+
 Status codes returned by the kernels: :data:`OK`, :data:`MASS_NOT_PD` (``info`` = the robot),
 :data:`CHAIN_SINGULAR` (``info`` = the reciprocal condition number found),
-:data:`NOT_FINITE`.
+:data:`NOT_FINITE` (:data:`FALLBACK` is internal).
 """
 
 from __future__ import annotations
@@ -45,6 +60,7 @@ OK = 0
 MASS_NOT_PD = 1
 CHAIN_SINGULAR = 2
 NOT_FINITE = 3
+FALLBACK = 4  # internal: _evaluate stopped before the dense fallback (_fallback, _finish)
 
 RK4 = 0
 SEMI_IMPLICIT_EULER = 1
@@ -83,16 +99,19 @@ class Workspace(NamedTuple):
     """Scratch arrays of one plant (not thread-safe: one plant per thread); nd = nmax + 2.
 
     ``body`` (nd, :data:`NBF`): per body of the robot being evaluated (row k) its origin p,
-    world joint axis, composite mass, first moment h, inertia (6 entries), force and moment
-    (about O_p), and per column of ζ (row j) the motion subspace's angular and linear parts
-    (offsets ``B_*``). ``rob`` (N, nd, nd + 5): M_r (then its Cholesky factor L), ``L⁻¹Jᵀ``,
-    ``L⁻¹(u − b)``. ``jac`` (N, 5, nd): J (rows 0-3), b_r (4). ``vec`` (N, 5, 4): J̇ζ, grasp
-    pose, c_i, lever arm r_i, (potential energy, 0, 0, 0). ``mat`` (N + 1, 13, 4): per robot A_i,
-    A_i⁻¹, scratch, scaling diagonal (layout of :func:`_spd_inverse_rcond`); row N: the
-    payload's K and its Cholesky factor. ``glob`` (2, 4): the payload's
-    right-hand side r and acceleration. ``S`` (N,): robots of the dense fallback. ``stages``
-    (6, size): RK4 stages k1..k4, the stage state and plant_advance's next state. ``aux``
-    (2, N, 4): later-stage wrenches, zeros (no γ shift).
+    joint axis, composite mass, first moment h, inertia (6 entries), force and moment (about
+    O_p, in the platform's axes), and per arm column of ζ (row j ≥ 2) the motion subspace's
+    angular and linear parts (offsets ``B_*``). ``rob`` (N, nd, nd + 6): M_r (then its
+    Cholesky factor L), then in columns nd .. nd + 5 ``Y = L⁻¹Jᵀ``, ``z = L⁻¹(u − b)`` and
+    1/L_rr. ``jac`` (N, 5, nd): J (rows 0-3), b_r (4). ``vec`` (N, 5, 4): J̇ζ, grasp pose,
+    c_i, lever arm r_i, (potential energy, 0, 0, 0). ``mat`` (N + 1, 13, 4): per robot A_i
+    (rows 0-3, written for the dense fallback's robots only) and A_i⁻¹ (rows 4-7, the
+    eliminated robots); row N: the payload's K (rows 0-3, for the fallback) and its
+    Cholesky factor (4-7); rows 8-12 scratch of :func:`_spd_inverse_rcond`'s layout.
+    ``glob`` (2, 4): the payload's right-hand side r and acceleration. ``S`` (N,): robots of
+    the dense fallback. ``stages`` (6, size): RK4 stages k1..k4, the stage state and
+    plant_advance's next state. ``aux`` (2, N, 4): the first stage's wrenches, zeros (no γ
+    shift).
     """
 
     body: FloatArray
@@ -108,7 +127,7 @@ class Workspace(NamedTuple):
 
 # offsets of the fields of a row of Workspace.body
 B_P = 0  # body origin p (3)
-B_AX = 3  # world axis of the joint that moves the body (3)
+B_AX = 3  # axis of the joint that moves the body, in the platform's axes (3)
 B_CM = 6  # composite mass of bodies k..n (1); the composite fields B_CM..B_CN+2 are contiguous
 B_CH = 7  # composite first moment h = Σ m c (3)
 B_CI = 10  # composite inertia about O_p: xx, yy, zz, xy, xz, yz (6)
@@ -123,7 +142,7 @@ V_POT = 4  # row of Workspace.vec holding the potential energy (column 0)
 # ------------------------------------------------------------------ small dense linear algebra
 # The matrices live in 3-D scratch arrays and are addressed as A[i, r0 + row, col]: no views
 # are created on the hot path (each is a struct with a reference count to update).
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _chol(A: np.ndarray, i: int, r0: int, n: int) -> bool:  # pragma: no cover - compiled
     """In-place Cholesky factor (lower triangle) of the n×n block A[i, r0:r0+n, :n]; False if
     not positive definite (then the block is partly overwritten)."""
@@ -145,7 +164,7 @@ def _chol(A: np.ndarray, i: int, r0: int, n: int) -> bool:  # pragma: no cover -
     return ok
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _chol_solve(
     L: np.ndarray, i: int, r0: int, n: int, X: np.ndarray, xr: int
 ) -> None:  # pragma: no cover - compiled
@@ -163,7 +182,7 @@ def _chol_solve(
         X[xr, r] = s / L[i, r0 + r, r]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _spd_inverse_rcond(A: np.ndarray, i: int, n: int) -> float:  # pragma: no cover - compiled
     """Inverse of the SPD n×n matrix in A[i, 0:n, :n] by scaled Cholesky, written to
     A[i, n:2n, :n], and the reciprocal condition number (1-norm, exact) of the scaled matrix
@@ -266,9 +285,10 @@ def _joint(
     float,
     float,
 ]:  # pragma: no cover - compiled
-    """Across arm joint j of robot i at position q, from the parent's world rotation R: the
-    child's rotation (9, row-major), the displacement of its origin from the parent's (3, world)
-    and the joint's world axis (3). The child frame is ``placement ∘ Rot(axis, q)`` (revolute)
+    """Across arm joint j of robot i at position q, from the parent's rotation R (relative to
+    the reference axes: the platform's in :func:`_robot_terms`): the child's rotation (9,
+    row-major), the displacement of its origin from the parent's (3) and the joint's axis (3),
+    in the reference axes. The child frame is ``placement ∘ Rot(axis, q)`` (revolute)
     or ``placement ∘ Trans(axis q)`` (prismatic), the axis given in the child frame."""
     r0 = 5 * j
     # Rpre = R Ro (the placement)
@@ -351,10 +371,11 @@ def _tip(
     R20: float,
     R21: float,
     R22: float,
-) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
-    """The grasp frame E = last link ∘ tip from the last link's world rotation R: the offset of
-    E's origin from the last link's (world, 3) and E's yaw ``ψ = atan2(R10 − R01, R00 + R11)``
-    (R_E = R R_tip)."""
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """The grasp frame E = last link ∘ tip from the last link's rotation R (in the platform's
+    axes): the offset of E's origin from the last link's (3) and the yaw's cosine and sine
+    parts ``(R00 + R11, R10 − R01)`` of R_E = R R_tip (the yaw ``atan2(R10 − R01, R00 + R11)``
+    once rotated into the world by :func:`_to_world`)."""
     t0 = rows[i, base_t + 3, 0]
     t1 = rows[i, base_t + 3, 1]
     t2 = rows[i, base_t + 3, 2]
@@ -372,7 +393,23 @@ def _tip(
         R00 * t0 + R01 * t1 + R02 * t2,
         R10 * t0 + R11 * t1 + R12 * t2,
         R20 * t0 + R21 * t1 + R22 * t2,
-        math.atan2(e10 - e01, e00 + e11),
+        e00 + e11,
+        e10 - e01,
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _to_world(
+    x: float, y: float, c: float, s: float, ex: float, ey: float, ez: float, yc: float, ys: float
+) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
+    """The grasp pose (x, y, z, yaw) in the world from E's origin (ex, ey, ez) relative to O_p
+    and its yaw parts (yc, ys) in the platform's axes, with (c, s) = (cos θ, sin θ):
+    R_z(θ) rotates both, so the yaw is ``atan2(s yc + c ys, c yc − s ys)`` (in (−π, π])."""
+    return (
+        x + (c * ex - s * ey),
+        y + (s * ex + c * ey),
+        ez,
+        math.atan2(s * yc + c * ys, c * yc - s * ys),
     )
 
 
@@ -381,14 +418,11 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     """Reduced dynamics (M_r, b_r of eq. (1)), task Jacobian J, drift J̇ζ, grasp pose and
     potential energy of robot i at the flat state y, into W.rob[i] (M_r), W.jac[i] (J, b_r) and
     W.vec[i] (J̇ζ, pose, potential energy): :func:`_robot_terms`."""
-    _robot_terms(P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, y)
+    _robot_terms(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, y.reshape((1, y.shape[0])), 0
+    )
 
 
-# The kernels called per robot or per evaluation are inlined into their callers ("always")
-# and take plain arrays, not the Params/Workspace tuples: an inlined tuple argument is a copy
-# whose members numba reference-counts inside the caller's loop, and those counts, once not
-# pruned, block the pruning of every other array's (each unpruned incref/decref pair is an
-# atomic operation behind a call: 10-20 ns measured, and evaluate had 25 of them).
 @njit(cache=True, error_model="numpy", inline="always")
 def _robot_terms(
     ints: np.ndarray,
@@ -399,16 +433,21 @@ def _robot_terms(
     J: np.ndarray,
     vec: np.ndarray,
     i: int,
-    y: np.ndarray,
+    ys: np.ndarray,
+    yr: int,
 ) -> None:  # pragma: no cover - compiled
     """Reduced dynamics (M_r, b_r of eq. (1)), task Jacobian J, drift J̇ζ, grasp pose and
-    potential energy of robot i at the flat state y, into W.rob[i] (M_r), W.jac[i] (J, b_r) and
-    W.vec[i] (J̇ζ, pose, potential energy) (recursions: module docstring).
+    potential energy of robot i at the flat state ys[yr], into W.rob[i] (M_r), W.jac[i] (J,
+    b_r) and W.vec[i] (J̇ζ, pose, potential energy) (recursions: module docstring).
 
-    One pass from the platform to the tip carries the current body's rotation, origin, ω, α
-    and origin acceleration in scalars and leaves per body only what the later passes read
-    (origin, joint axis, motion-subspace column, inertia and wrench about O_p) in bd
-    (W.body); M, J, vec are W.rob, W.jac, W.vec."""
+    The recursions run in the platform's axes (positions relative to O_p): M_r and b_r do
+    not depend on θ (gravity is along the axis of θ), so the platform's body needs no
+    rotation and the columns of v and ω have the constant subspaces (0, e_x) and (ẑ, 0); the
+    task rows x, y of J and J̇ζ and the grasp pose are rotated into the world at the end
+    (R_z(θ)). One pass from the platform to the tip carries the current body's rotation,
+    origin, ω, α and origin acceleration in scalars and leaves per body only what the later
+    passes read (origin, joint axis, motion-subspace column, inertia and wrench about O_p) in
+    bd (W.body); M, J, vec are W.rob, W.jac, W.vec."""
     n = ints[i, 0]
     nb = n + 1
     nd = n + 2
@@ -418,38 +457,38 @@ def _robot_terms(
     base_b = 5 * nmax
     base_t = 10 * nmax + 5
     g = glob[8]
-    th = y[o + 2]
-    v = y[zo]
-    w = y[zo + 1]
-    c = math.cos(th)
-    s = math.sin(th)
-    # body 0, the platform: R_z(θ), origin O_p, ω = w ẑ, α = 0, a = ω ẑ × v e_x(θ)
-    R00, R01, R02 = c, -s, 0.0
-    R10, R11, R12 = s, c, 0.0
+    v = ys[yr, zo]
+    w = ys[yr, zo + 1]
+    # body 0, the platform: R = I (its own axes), origin O_p, ω = w ẑ, α = 0, a = ω ẑ × v e_x
+    R00, R01, R02 = 1.0, 0.0, 0.0
+    R10, R11, R12 = 0.0, 1.0, 0.0
     R20, R21, R22 = 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
     wx, wy, wz = 0.0, 0.0, w
     lx, ly, lz = 0.0, 0.0, 0.0
-    cx, cy, cz = -w * v * s, w * v * c, 0.0
-    # motion subspace columns of v and ω at O_p: (0, e_x(θ)) and (ẑ, 0)
-    for a in range(3):
-        bd[0, B_SW + a] = 0.0
-        bd[1, B_SW + a] = 0.0
-        bd[1, B_SV + a] = 0.0
-        bd[0, B_P + a] = 0.0
-    bd[0, B_SV] = c
-    bd[0, B_SV + 1] = s
-    bd[0, B_SV + 2] = 0.0
-    bd[1, B_SW + 2] = 1.0
+    cx, cy, cz = 0.0, w * v, 0.0
     pot = 0.0
     for k in range(nb):
-        if k > 0:
+        bb = base_b + 5 * k
+        l0 = rows[i, bb + 1, 0]
+        l1 = rows[i, bb + 1, 1]
+        l2 = rows[i, bb + 1, 2]
+        i00 = rows[i, bb + 2, 0]
+        i01 = rows[i, bb + 2, 1]
+        i02 = rows[i, bb + 2, 2]
+        i11 = rows[i, bb + 3, 1]
+        i12 = rows[i, bb + 3, 2]
+        i22 = rows[i, bb + 4, 2]
+        if k == 0:  # the platform, in its own axes
+            dx, dy, dz = l0, l1, l2
+            Ixx, Iyy, Izz, Ixy, Ixz, Iyz = i00, i11, i22, i01, i02, i12
+        else:
             j = k - 1
             rev = ints[i, 2 + j] == 0
             (N00, N01, N02, N10, N11, N12, N20, N21, N22, dx, dy, dz, ex, ey, ez) = _joint(
-                rows, i, j, rev, y[o + 3 + j], R00, R01, R02, R10, R11, R12, R20, R21, R22
+                rows, i, j, rev, ys[yr, o + 3 + j], R00, R01, R02, R10, R11, R12, R20, R21, R22
             )
-            qd = y[zo + 2 + j]
+            qd = ys[yr, zo + 2 + j]
             # origin acceleration carried from the parent: a + α × d + ω × (ω × d)
             ux = wy * dz - wz * dy
             uy = wz * dx - wx * dz
@@ -499,40 +538,30 @@ def _robot_terms(
             bd[k, B_AX] = ex
             bd[k, B_AX + 1] = ey
             bd[k, B_AX + 2] = ez
+            # the mass centre offset R l and I = R I_c Rᵀ (I_c symmetric: its upper triangle)
+            dx = R00 * l0 + R01 * l1 + R02 * l2
+            dy = R10 * l0 + R11 * l1 + R12 * l2
+            dz = R20 * l0 + R21 * l1 + R22 * l2
+            t00 = R00 * i00 + R01 * i01 + R02 * i02
+            t01 = R00 * i01 + R01 * i11 + R02 * i12
+            t02 = R00 * i02 + R01 * i12 + R02 * i22
+            t10 = R10 * i00 + R11 * i01 + R12 * i02
+            t11 = R10 * i01 + R11 * i11 + R12 * i12
+            t12 = R10 * i02 + R11 * i12 + R12 * i22
+            t20 = R20 * i00 + R21 * i01 + R22 * i02
+            t21 = R20 * i01 + R21 * i11 + R22 * i12
+            t22 = R20 * i02 + R21 * i12 + R22 * i22
+            Ixx = t00 * R00 + t01 * R01 + t02 * R02
+            Iyy = t10 * R10 + t11 * R11 + t12 * R12
+            Izz = t20 * R20 + t21 * R21 + t22 * R22
+            Ixy = t00 * R10 + t01 * R11 + t02 * R12
+            Ixz = t00 * R20 + t01 * R21 + t02 * R22
+            Iyz = t10 * R20 + t11 * R21 + t12 * R22
         # body k's wrench and inertia about O_p (Newton–Euler at ζ̇ = 0, gravity (0, 0, −g))
-        bb = base_b + 5 * k
         m = rows[i, bb, 0]
-        l0 = rows[i, bb + 1, 0]
-        l1 = rows[i, bb + 1, 1]
-        l2 = rows[i, bb + 1, 2]
-        dx = R00 * l0 + R01 * l1 + R02 * l2
-        dy = R10 * l0 + R11 * l1 + R12 * l2
-        dz = R20 * l0 + R21 * l1 + R22 * l2
         qx = px + dx  # the mass centre
         qy = py + dy
         qz = pz + dz
-        # I_w = R I_c Rᵀ (I_c symmetric: its upper triangle)
-        i00 = rows[i, bb + 2, 0]
-        i01 = rows[i, bb + 2, 1]
-        i02 = rows[i, bb + 2, 2]
-        i11 = rows[i, bb + 3, 1]
-        i12 = rows[i, bb + 3, 2]
-        i22 = rows[i, bb + 4, 2]
-        t00 = R00 * i00 + R01 * i01 + R02 * i02
-        t01 = R00 * i01 + R01 * i11 + R02 * i12
-        t02 = R00 * i02 + R01 * i12 + R02 * i22
-        t10 = R10 * i00 + R11 * i01 + R12 * i02
-        t11 = R10 * i01 + R11 * i11 + R12 * i12
-        t12 = R10 * i02 + R11 * i12 + R12 * i22
-        t20 = R20 * i00 + R21 * i01 + R22 * i02
-        t21 = R20 * i01 + R21 * i11 + R22 * i12
-        t22 = R20 * i02 + R21 * i12 + R22 * i22
-        Ixx = t00 * R00 + t01 * R01 + t02 * R02
-        Iyy = t10 * R10 + t11 * R11 + t12 * R12
-        Izz = t20 * R20 + t21 * R21 + t22 * R22
-        Ixy = t00 * R10 + t01 * R11 + t02 * R12
-        Ixz = t00 * R20 + t01 * R21 + t02 * R22
-        Iyz = t10 * R20 + t11 * R21 + t12 * R22
         # a_c = a + α × d + ω × (ω × d);  F = m (a_c − g)
         ux = wy * dz - wz * dy
         uy = wz * dx - wx * dz
@@ -570,9 +599,17 @@ def _robot_terms(
     for k in range(nb - 1, 0, -1):
         for f in range(B_CM, B_SW):
             bd[k - 1, f] += bd[k, f]
-    # M_ij = s_iᵀ I^c_{β(j)} s_j (i ≤ j) and b_j = s_jᵀ (N^c, F^c)_{β(j)}
-    for jj in range(nd):
-        beta = 0 if jj < 2 else jj - 1
+    # M_ij = s_iᵀ I^c_{β(j)} s_j (i ≤ j) and b_j = s_jᵀ (N^c, F^c)_{β(j)}; the columns of v
+    # and ω (β = 0) have s = (0, e_x) and (ẑ, 0): M_00 = m, M_01 = −h_y, M_11 = I_zz,
+    # M_0j = L_x and M_1j = H_z of column j's momentum (H, L) = I^c s_j, b_0 = F_x, b_1 = N_z
+    M[i, 0, 0] = bd[0, B_CM]
+    M[i, 0, 1] = -bd[0, B_CH + 1]
+    M[i, 1, 0] = -bd[0, B_CH + 1]
+    M[i, 1, 1] = bd[0, B_CI + 2]
+    J[i, 4, 0] = bd[0, B_CF]
+    J[i, 4, 1] = bd[0, B_CN + 2]
+    for jj in range(2, nd):
+        beta = jj - 1
         m = bd[beta, B_CM]
         hx = bd[beta, B_CH]
         hy = bd[beta, B_CH + 1]
@@ -596,7 +633,11 @@ def _robot_terms(
         Hz = (bd[beta, B_CI + 4] * sx + bd[beta, B_CI + 5] * sy + bd[beta, B_CI + 2] * sz) + (
             hx * ty - hy * tx
         )
-        for ii in range(jj + 1):
+        M[i, 0, jj] = Lx
+        M[i, jj, 0] = Lx
+        M[i, 1, jj] = Hz
+        M[i, jj, 1] = Hz
+        for ii in range(2, jj + 1):
             val = (
                 bd[ii, B_SW] * Hx
                 + bd[ii, B_SW + 1] * Hy
@@ -608,8 +649,12 @@ def _robot_terms(
         J[i, 4, jj] = (sx * bd[beta, B_CN] + sy * bd[beta, B_CN + 1] + sz * bd[beta, B_CN + 2]) + (
             tx * bd[beta, B_CF] + ty * bd[beta, B_CF + 1] + tz * bd[beta, B_CF + 2]
         )
-    # task: grasp frame E = last link ∘ tip (the scalars hold the last body)
-    dx, dy, dz, psi = _tip(rows, i, base_t, R00, R01, R02, R10, R11, R12, R20, R21, R22)
+    # task: grasp frame E = last link ∘ tip (the scalars hold the last body), rows x, y
+    # rotated into the world by R_z(θ)
+    th = ys[yr, o + 2]
+    c = math.cos(th)
+    s = math.sin(th)
+    dx, dy, dz, yc, yw = _tip(rows, i, base_t, R00, R01, R02, R10, R11, R12, R20, R21, R22)
     ex = px + dx
     ey = py + dy
     ez = pz + dz
@@ -617,8 +662,8 @@ def _robot_terms(
     J[i, 1, 0] = s
     J[i, 2, 0] = 0.0
     J[i, 3, 0] = 0.0
-    J[i, 0, 1] = -ey
-    J[i, 1, 1] = ex
+    J[i, 0, 1] = -(s * ex + c * ey)
+    J[i, 1, 1] = c * ex - s * ey
     J[i, 2, 1] = 0.0
     J[i, 3, 1] = 1.0
     for k in range(1, nb):
@@ -630,43 +675,45 @@ def _robot_terms(
             rx = ex - bd[k, B_P]
             ry = ey - bd[k, B_P + 1]
             rz = ez - bd[k, B_P + 2]
-            J[i, 0, jj] = ay * rz - az * ry
-            J[i, 1, jj] = az * rx - ax * rz
+            jx = ay * rz - az * ry
+            jy = az * rx - ax * rz
+            J[i, 0, jj] = c * jx - s * jy
+            J[i, 1, jj] = s * jx + c * jy
             J[i, 2, jj] = ax * ry - ay * rx
             J[i, 3, jj] = az
         else:
-            J[i, 0, jj] = ax
-            J[i, 1, jj] = ay
+            J[i, 0, jj] = c * ax - s * ay
+            J[i, 1, jj] = s * ax + c * ay
             J[i, 2, jj] = az
             J[i, 3, jj] = 0.0
     # J̇ζ: the acceleration of E's origin at ζ̇ = 0, and α_z
     ux = wy * dz - wz * dy
     uy = wz * dx - wx * dz
     uz = wx * dy - wy * dx
-    vec[i, 0, 0] = cx + (ly * dz - lz * dy) + (wy * uz - wz * uy)
-    vec[i, 0, 1] = cy + (lz * dx - lx * dz) + (wz * ux - wx * uz)
+    jx = cx + (ly * dz - lz * dy) + (wy * uz - wz * uy)
+    jy = cy + (lz * dx - lx * dz) + (wz * ux - wx * uz)
+    vec[i, 0, 0] = c * jx - s * jy
+    vec[i, 0, 1] = s * jx + c * jy
     vec[i, 0, 2] = cz + (lx * dy - ly * dx) + (wx * uy - wy * ux)
     vec[i, 0, 3] = lz
-    vec[i, 1, 0] = y[o] + ex
-    vec[i, 1, 1] = y[o + 1] + ey
-    vec[i, 1, 2] = ez
+    gx, gy, gz, psi = _to_world(ys[yr, o], ys[yr, o + 1], c, s, ex, ey, ez, yc, yw)
+    vec[i, 1, 0] = gx
+    vec[i, 1, 1] = gy
+    vec[i, 1, 2] = gz
     vec[i, 1, 3] = psi
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _grasp_pose(
     ints: np.ndarray, rows: np.ndarray, i: int, y: np.ndarray
 ) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
     """Robot i's grasp-frame pose (x, y, z, yaw) at the flat state y by forward kinematics
-    alone (the rotations and origins of :func:`robot_terms`' pass, same operations)."""
+    alone (the rotations and origins of :func:`_robot_terms`' pass, same operations)."""
     n = ints[i, 0]
     o = ints[i, 1]
     base_t = 10 * (ints.shape[1] - 2) + 5
-    th = y[o + 2]
-    c = math.cos(th)
-    s = math.sin(th)
-    R00, R01, R02 = c, -s, 0.0
-    R10, R11, R12 = s, c, 0.0
+    R00, R01, R02 = 1.0, 0.0, 0.0
+    R10, R11, R12 = 0.0, 1.0, 0.0
     R20, R21, R22 = 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
     for j in range(n):
@@ -677,14 +724,183 @@ def _grasp_pose(
         px += dx
         py += dy
         pz += dz
-    dx, dy, dz, psi = _tip(rows, i, base_t, R00, R01, R02, R10, R11, R12, R20, R21, R22)
-    return y[o] + (px + dx), y[o + 1] + (py + dy), pz + dz, psi
+    th = y[o + 2]
+    c = math.cos(th)
+    s = math.sin(th)
+    dx, dy, dz, yc, yw = _tip(rows, i, base_t, R00, R01, R02, R10, R11, R12, R20, R21, R22)
+    return _to_world(y[o], y[o + 1], c, s, px + dx, py + dy, pz + dz, yc, yw)
 
 
 # ------------------------------------------------------------------ the closed chain
 @njit(cache=True, error_model="numpy", inline="always")
 def _wrap(e: float) -> float:  # pragma: no cover - compiled
     return (e + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _spd4_inverse_rcond(
+    a00: float,
+    a10: float,
+    a11: float,
+    a20: float,
+    a21: float,
+    a22: float,
+    a30: float,
+    a31: float,
+    a32: float,
+    a33: float,
+    d0: float,
+    d1: float,
+    d2: float,
+    d3: float,
+) -> tuple[
+    float, float, float, float, float, float, float, float, float, float, float
+]:  # pragma: no cover - compiled
+    """:func:`_spd_inverse_rcond` for n = 4 in scalars: the inverse of the SPD matrix A (lower
+    triangle a_rc) by Cholesky of the scaled ``B = D A D``, ``D = diag(d)^(-1/2)``, and the
+    reciprocal condition number of B (1-norm, exact: ``1 / (‖B‖₁ ‖B⁻¹‖₁)``). Returns the
+    inverse's lower triangle (row-major: 00, 10, 11, 20, 21, 22, 30, 31, 32, 33) and the
+    reciprocal condition number, 0 when B is not positive definite (then the inverse is
+    meaningless). Straight-line code: no loops over the tiny size, no memory."""
+    ok = d0 > 0.0 and d1 > 0.0 and d2 > 0.0 and d3 > 0.0
+    s0 = 1.0 / math.sqrt(d0) if d0 > 0.0 else 1.0
+    s1 = 1.0 / math.sqrt(d1) if d1 > 0.0 else 1.0
+    s2 = 1.0 / math.sqrt(d2) if d2 > 0.0 else 1.0
+    s3 = 1.0 / math.sqrt(d3) if d3 > 0.0 else 1.0
+    b00 = a00 * s0 * s0
+    b10 = a10 * s1 * s0
+    b11 = a11 * s1 * s1
+    b20 = a20 * s2 * s0
+    b21 = a21 * s2 * s1
+    b22 = a22 * s2 * s2
+    b30 = a30 * s3 * s0
+    b31 = a31 * s3 * s1
+    b32 = a32 * s3 * s2
+    b33 = a33 * s3 * s3
+    norm = max(
+        abs(b00) + abs(b10) + abs(b20) + abs(b30),
+        abs(b10) + abs(b11) + abs(b21) + abs(b31),
+        abs(b20) + abs(b21) + abs(b22) + abs(b32),
+        abs(b30) + abs(b31) + abs(b32) + abs(b33),
+    )
+    # Cholesky B = L Lᵀ (a pivot that is not > 0, NaN included, fails)
+    p0 = b00
+    ok = ok and p0 > 0.0
+    l00 = math.sqrt(p0) if p0 > 0.0 else 1.0
+    m00 = 1.0 / l00
+    l10 = b10 * m00
+    l20 = b20 * m00
+    l30 = b30 * m00
+    p1 = b11 - l10 * l10
+    ok = ok and p1 > 0.0
+    l11 = math.sqrt(p1) if p1 > 0.0 else 1.0
+    m11 = 1.0 / l11
+    l21 = (b21 - l20 * l10) * m11
+    l31 = (b31 - l30 * l10) * m11
+    p2 = b22 - l20 * l20 - l21 * l21
+    ok = ok and p2 > 0.0
+    l22 = math.sqrt(p2) if p2 > 0.0 else 1.0
+    m22 = 1.0 / l22
+    l32 = (b32 - l30 * l20 - l31 * l21) * m22
+    p3 = b33 - l30 * l30 - l31 * l31 - l32 * l32
+    ok = ok and p3 > 0.0
+    l33 = math.sqrt(p3) if p3 > 0.0 else 1.0
+    m33 = 1.0 / l33
+    # L⁻¹ (lower, m_rc), then B⁻¹ = L⁻ᵀ L⁻¹: (B⁻¹)_rc = Σ_{k ≥ r} m_kr m_kc (r ≥ c)
+    m10 = -l10 * m00 * m11
+    m21 = -l21 * m11 * m22
+    m20 = -(l20 * m00 + l21 * m10) * m22
+    m32 = -l32 * m22 * m33
+    m31 = -(l31 * m11 + l32 * m21) * m33
+    m30 = -(l30 * m00 + l31 * m10 + l32 * m20) * m33
+    c00 = m00 * m00 + m10 * m10 + m20 * m20 + m30 * m30
+    c10 = m11 * m10 + m21 * m20 + m31 * m30
+    c11 = m11 * m11 + m21 * m21 + m31 * m31
+    c20 = m22 * m20 + m32 * m30
+    c21 = m22 * m21 + m32 * m31
+    c22 = m22 * m22 + m32 * m32
+    c30 = m33 * m30
+    c31 = m33 * m31
+    c32 = m33 * m32
+    c33 = m33 * m33
+    col0 = abs(c00) + abs(c10) + abs(c20) + abs(c30)
+    col1 = abs(c10) + abs(c11) + abs(c21) + abs(c31)
+    col2 = abs(c20) + abs(c21) + abs(c22) + abs(c32)
+    col3 = abs(c30) + abs(c31) + abs(c32) + abs(c33)
+    inorm = col0
+    if not col1 <= inorm:  # NaN propagates
+        inorm = col1
+    if not col2 <= inorm:
+        inorm = col2
+    if not col3 <= inorm:
+        inorm = col3
+    rc = 0.0
+    if ok and inorm < math.inf and norm > 0.0:
+        rc = 1.0 / (norm * inorm)
+    return (
+        c00 * s0 * s0,
+        c10 * s1 * s0,
+        c11 * s1 * s1,
+        c20 * s2 * s0,
+        c21 * s2 * s1,
+        c22 * s2 * s2,
+        c30 * s3 * s0,
+        c31 * s3 * s1,
+        c32 * s3 * s2,
+        c33 * s3 * s3,
+        rc,
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _spd4_solve(
+    k00: float,
+    k10: float,
+    k11: float,
+    k20: float,
+    k21: float,
+    k22: float,
+    k30: float,
+    k31: float,
+    k32: float,
+    k33: float,
+    r0: float,
+    r1: float,
+    r2: float,
+    r3: float,
+) -> tuple[float, float, float, float, bool]:  # pragma: no cover - compiled
+    """x = K⁻¹ r for the SPD 4×4 K (lower triangle) by Cholesky, in scalars; False (and x
+    meaningless) when K is not positive definite."""
+    ok = k00 > 0.0
+    l00 = math.sqrt(k00) if k00 > 0.0 else 1.0
+    m00 = 1.0 / l00
+    l10 = k10 * m00
+    l20 = k20 * m00
+    l30 = k30 * m00
+    p1 = k11 - l10 * l10
+    ok = ok and p1 > 0.0
+    l11 = math.sqrt(p1) if p1 > 0.0 else 1.0
+    m11 = 1.0 / l11
+    l21 = (k21 - l20 * l10) * m11
+    l31 = (k31 - l30 * l10) * m11
+    p2 = k22 - l20 * l20 - l21 * l21
+    ok = ok and p2 > 0.0
+    l22 = math.sqrt(p2) if p2 > 0.0 else 1.0
+    m22 = 1.0 / l22
+    l32 = (k32 - l30 * l20 - l31 * l21) * m22
+    p3 = k33 - l30 * l30 - l31 * l31 - l32 * l32
+    ok = ok and p3 > 0.0
+    l33 = math.sqrt(p3) if p3 > 0.0 else 1.0
+    m33 = 1.0 / l33
+    w0 = r0 * m00
+    w1 = (r1 - l10 * w0) * m11
+    w2 = (r2 - l20 * w0 - l21 * w1) * m22
+    w3 = (r3 - l30 * w0 - l31 * w1 - l32 * w2) * m33
+    x3 = w3 * m33
+    x2 = (w2 - l32 * x3) * m22
+    x1 = (w1 - l21 * x2 - l31 * x3) * m11
+    x0 = (w0 - l10 * x1 - l20 * x2 - l30 * x3) * m00
+    return x0, x1, x2, x3, ok
 
 
 @njit(cache=True, error_model="numpy")
@@ -702,44 +918,85 @@ def evaluate(
     forces U (N, nd_max) with the attached grasps ``att`` (N, 0/1): the reduced dynamics of every
     robot, then the elimination onto the payload (:mod:`comanip.compiled`). ``gshift`` (N, 4) is
     added to every γ_i (zero but for the velocity projection). Returns (status, info).
+    (:func:`_evaluate` on one-row views of y and dy.)"""
+    n = y.shape[0]
+    ys = y.reshape((1, n))
+    dys = dy.reshape((1, n))
+    st, info = _evaluate(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, ys, 0, U, att,
+        dys, 0, F, gshift.reshape((1, gshift.shape[0], gshift.shape[1])), 0,
+    )  # fmt: skip
+    n_s = 0
+    if st == FALLBACK:
+        st, info, n_s = _fallback(W.mat, W.vec, W.S, W.glob, F, P.glob[11], st, info)
+    if st == OK:
+        st = _finish(P.ints, W.rob, W.vec, W.mat, W.glob, W.S, ys, 0, att, dys, 0, F, n_s)
+    return st, info
 
-    Per robot, with M = L Lᵀ: ``Y = L⁻¹Jᵀ`` and ``z = L⁻¹(u − b)`` (one forward substitution),
-    ``A = YᵀY``, ``c = Yᵀz − γ``, and at the end ``ζ̇ = L⁻ᵀ(z − Y f)``."""
-    ints = P.ints
-    rows = P.rows
-    pay = P.glob
-    bd = W.body
-    rob = W.rob
-    jac = W.jac
-    vec = W.vec
-    mat = W.mat
-    G = W.glob
-    S = W.S
+
+@njit(cache=True, error_model="numpy")
+def _evaluate(
+    ints: np.ndarray,
+    rows: np.ndarray,
+    pay: np.ndarray,
+    bd: np.ndarray,
+    rob: np.ndarray,
+    jac: np.ndarray,
+    vec: np.ndarray,
+    mat: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    ys: np.ndarray,
+    yr: int,
+    U: np.ndarray,
+    att: np.ndarray,
+    dys: np.ndarray,
+    dr: int,
+    F: np.ndarray,
+    gs: np.ndarray,
+    gr: int,
+) -> tuple[int, float]:  # pragma: no cover - compiled
+    """:func:`evaluate` at the state ``ys[yr]`` into ``dys[dr]``, on the members of Params and
+    Workspace (the integrators pass rows of the stage array: no views, whose reference counts
+    would be atomic operations at every stage).
+
+    Per robot, one pass over the rows r of M = L Lᵀ gives L's row r (Cholesky–Banachiewicz),
+    the rows r of ``Y = L⁻¹Jᵀ`` and ``z = L⁻¹(u − b)`` (forward substitution) and their
+    contributions to ``A = YᵀY``, ``c = Yᵀz − γ`` and ``Jζ``; A⁻¹ and its condition come from
+    :func:`_spd4_inverse_rcond`, the payload's K and r are accumulated in scalars and solved
+    by :func:`_spd4_solve` into G[1] (the caller then runs :func:`_fallback` and
+    :func:`_finish`: ``ζ̇ = L⁻ᵀ(z − Y f)``). Returns (OK, 0), (:data:`FALLBACK`, n_s) or a
+    failure. rob[i] holds L, then Y, z
+    and 1/L_rr in columns ndm .. ndm + 5; mat[i, 4:8] A⁻¹ of an eliminated robot, mat[i, 0:4]
+    A of one that is not (the dense fallback's), mat[N, 0:4] K and W.glob[0] r."""
     N = ints.shape[0]
     nmax = ints.shape[1] - 2
     base_t = 10 * nmax + 5
     ndm = jac.shape[2]
-    pz = y.shape[0] - 2 * K
-    X0 = y[pz]
-    X1 = y[pz + 1]
-    X2 = y[pz + 2]
-    X3 = y[pz + 3]
-    V0 = y[pz + 4]
-    V1 = y[pz + 5]
-    V2 = y[pz + 6]
-    wz = y[pz + 7]
+    size = ys.shape[1]
+    pz = size - 2 * K
+    X0 = ys[yr, pz]
+    X1 = ys[yr, pz + 1]
+    X2 = ys[yr, pz + 2]
+    X3 = ys[yr, pz + 3]
+    V0 = ys[yr, pz + 4]
+    V1 = ys[yr, pz + 5]
+    V2 = ys[yr, pz + 6]
+    wz = ys[yr, pz + 7]
     alpha2 = 2.0 * pay[9]
     beta_sq = pay[10] * pay[10]
     tol = pay[11]
     arm_tol = max(ARM_RCOND, tol)
+    inv_m0 = 1.0 / pay[0]
+    inv_m1 = 1.0 / pay[1]
+    inv_m2 = 1.0 / pay[2]
+    inv_i = 1.0 / pay[3]
     cb = math.cos(X3)
     sb = math.sin(X3)
-    # the payload's Schur complement K = M_o + ... (mat[N, 0:4]) and r = −b_o + ... (glob[0])
-    for a in range(K):
-        for b in range(K):
-            mat[N, a, b] = 0.0
-        mat[N, a, a] = pay[a]
-        G[0, a] = -pay[4 + a]
+    # the payload's Schur complement K = M_o + Σ W_i A_i⁻¹ W_iᵀ and r = −b_o + Σ W_i A_i⁻¹ c_i
+    k00, k11, k22, k33 = pay[0], pay[1], pay[2], pay[3]
+    k10 = k20 = k21 = k30 = k31 = k32 = 0.0
+    q0, q1, q2, q3 = -pay[4], -pay[5], -pay[6], -pay[7]
     n_s = 0
     # one exit, no break: early exits would keep numba's reference counting of the array
     # arguments (atomic operations at every call) from being pruned
@@ -748,35 +1005,87 @@ def evaluate(
     for i in range(N):
         if status != OK:
             continue
-        _robot_terms(ints, rows, pay, bd, rob, jac, vec, i, y)
+        _robot_terms(ints, rows, pay, bd, rob, jac, vec, i, ys, yr)
         n = ints[i, 0]
         nd = n + 2
         o = ints[i, 1]
         zo = o + n + 3
-        # configuration kinematics: ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, q̇_arm
-        v = y[zo]
-        dy[o] = v * math.cos(y[o + 2])
-        dy[o + 1] = v * math.sin(y[o + 2])
+        # configuration kinematics: ẋ = v cos θ, ẏ = v sin θ (J's column of v), θ̇ = ω, q̇_arm
+        v = ys[yr, zo]
+        dys[dr, o] = v * jac[i, 0, 0]
+        dys[dr, o + 1] = v * jac[i, 1, 0]
         for k in range(nd - 1):
-            dy[o + 2 + k] = y[zo + 1 + k]
-        if not _chol(rob, i, 0, nd):
+            dys[dr, o + 2 + k] = ys[yr, zo + 1 + k]
+        for b in range(K):
+            F[i, b] = 0.0
+        pd = True
+        a00 = a10 = a11 = a20 = a21 = a22 = a30 = a31 = a32 = a33 = 0.0
+        c0 = c1 = c2 = c3 = 0.0
+        j0 = j1 = j2 = j3 = 0.0
+        for r in range(nd):
+            # row r of L (M's lower triangle, overwritten), with 1/L_cc from column ndm + 5
+            for c in range(r):
+                acc = rob[i, r, c]
+                for k in range(c):
+                    acc -= rob[i, r, k] * rob[i, c, k]
+                rob[i, r, c] = acc * rob[i, c, ndm + 5]
+            acc = rob[i, r, r]
+            for k in range(r):
+                acc -= rob[i, r, k] * rob[i, r, k]
+            if not acc > 0.0:
+                pd = False
+                acc = 1.0
+            lrr = math.sqrt(acc)
+            inv = 1.0 / lrr
+            rob[i, r, r] = lrr
+            rob[i, r, ndm + 5] = inv
+            # rows r of Y = L⁻¹Jᵀ and z = L⁻¹(u − b)
+            y0 = jac[i, 0, r]
+            y1 = jac[i, 1, r]
+            y2 = jac[i, 2, r]
+            y3 = jac[i, 3, r]
+            zr = U[i, r] - jac[i, 4, r]
+            for k in range(r):
+                lk = rob[i, r, k]
+                y0 -= lk * rob[i, k, ndm]
+                y1 -= lk * rob[i, k, ndm + 1]
+                y2 -= lk * rob[i, k, ndm + 2]
+                y3 -= lk * rob[i, k, ndm + 3]
+                zr -= lk * rob[i, k, ndm + 4]
+            y0 *= inv
+            y1 *= inv
+            y2 *= inv
+            y3 *= inv
+            zr *= inv
+            rob[i, r, ndm] = y0
+            rob[i, r, ndm + 1] = y1
+            rob[i, r, ndm + 2] = y2
+            rob[i, r, ndm + 3] = y3
+            rob[i, r, ndm + 4] = zr
+            # A = YᵀY and Yᵀz; Jζ
+            a00 += y0 * y0
+            a10 += y1 * y0
+            a11 += y1 * y1
+            a20 += y2 * y0
+            a21 += y2 * y1
+            a22 += y2 * y2
+            a30 += y3 * y0
+            a31 += y3 * y1
+            a32 += y3 * y2
+            a33 += y3 * y3
+            c0 += y0 * zr
+            c1 += y1 * zr
+            c2 += y2 * zr
+            c3 += y3 * zr
+            zb = ys[yr, zo + r]
+            j0 += jac[i, 0, r] * zb
+            j1 += jac[i, 1, r] * zb
+            j2 += jac[i, 2, r] * zb
+            j3 += jac[i, 3, r] * zb
+        if not pd:
             status = MASS_NOT_PD
             info = float(i)
             continue
-        # [Y | z] = L⁻¹ [Jᵀ | u − b] into columns ndm .. ndm + 4
-        for r in range(nd):
-            d = rob[i, r, r]
-            for col in range(K):
-                acc = jac[i, col, r]
-                for k in range(r):
-                    acc -= rob[i, r, k] * rob[i, k, ndm + col]
-                rob[i, r, ndm + col] = acc / d
-            acc = U[i, r] - jac[i, 4, r]
-            for k in range(r):
-                acc -= rob[i, r, k] * rob[i, k, ndm + K]
-            rob[i, r, ndm + K] = acc / d
-        for b in range(K):
-            F[i, b] = 0.0
         if att[i] == 0:
             continue
         # γ_i of eq. (4) with r_i = R_z(β) p_i, e = pose − object grasp pose, ė = Jζ − W_iᵀV_o
@@ -788,16 +1097,6 @@ def evaluate(
         vec[i, 3, 0] = rx
         vec[i, 3, 1] = ry
         vec[i, 3, 2] = rz
-        j0 = 0.0
-        j1 = 0.0
-        j2 = 0.0
-        j3 = 0.0
-        for b in range(nd):
-            zb = y[zo + b]
-            j0 += jac[i, 0, b] * zb
-            j1 += jac[i, 1, b] * zb
-            j2 += jac[i, 2, b] * zb
-            j3 += jac[i, 3, b] * zb
         e0 = vec[i, 1, 0] - rx - X0
         e1 = vec[i, 1, 1] - ry - X1
         e2 = vec[i, 1, 2] - rz - X2
@@ -806,22 +1105,10 @@ def evaluate(
         g1 = -vec[i, 0, 1] - wz * wz * ry - alpha2 * (j1 - V1 - wz * rx) - beta_sq * e1
         g2 = -vec[i, 0, 2] - alpha2 * (j2 - V2) - beta_sq * e2
         g3 = -vec[i, 0, 3] - alpha2 * (j3 - wz) - beta_sq * e3
-        # A = J M⁻¹ Jᵀ = YᵀY, c = J M⁻¹ (u − b) − γ = Yᵀz − γ
-        for a in range(K):
-            acc = 0.0
-            for r in range(nd):
-                acc += rob[i, r, ndm + a] * rob[i, r, ndm + K]
-            vec[i, 2, a] = acc
-            for b in range(a + 1):
-                acc = 0.0
-                for r in range(nd):
-                    acc += rob[i, r, ndm + a] * rob[i, r, ndm + b]
-                mat[i, a, b] = acc
-                mat[i, b, a] = acc
-        c0 = vec[i, 2, 0] - (g0 + gshift[i, 0])
-        c1 = vec[i, 2, 1] - (g1 + gshift[i, 1])
-        c2 = vec[i, 2, 2] - (g2 + gshift[i, 2])
-        c3 = vec[i, 2, 3] - (g3 + gshift[i, 3])
+        c0 -= g0 + gs[gr, i, 0]
+        c1 -= g1 + gs[gr, i, 1]
+        c2 -= g2 + gs[gr, i, 2]
+        c3 -= g3 + gs[gr, i, 3]
         vec[i, 2, 0] = c0
         vec[i, 2, 1] = c1
         vec[i, 2, 2] = c2
@@ -829,138 +1116,212 @@ def evaluate(
         # Scaled by diag(A_i + W_iᵀ M_o⁻¹ W_i), not by diag(A_i) alone: a direction the arm
         # cannot move in (A_i's row ≈ 0, e.g. z at q2 = ±π/2) would look regular after
         # Jacobi scaling by its own vanishing diagonal.
-        mat[i, 3 * K, 0] = mat[i, 0, 0] + 1.0 / pay[0] + ry * ry / pay[3]
-        mat[i, 3 * K, 1] = mat[i, 1, 1] + 1.0 / pay[1] + rx * rx / pay[3]
-        mat[i, 3 * K, 2] = mat[i, 2, 2] + 1.0 / pay[2]
-        mat[i, 3 * K, 3] = mat[i, 3, 3] + 1.0 / pay[3]
-        if _spd_inverse_rcond(mat, i, K) < arm_tol:
+        (n00, n10, n11, n20, n21, n22, n30, n31, n32, n33, rc) = _spd4_inverse_rcond(
+            a00, a10, a11, a20, a21, a22, a30, a31, a32, a33,
+            a00 + inv_m0 + ry * ry * inv_i, a11 + inv_m1 + rx * rx * inv_i, a22 + inv_m2,
+            a33 + inv_i,
+        )  # fmt: skip
+        if rc < arm_tol:  # not eliminable on its own: A_i for the dense fallback
+            mat[i, 0, 0] = a00
+            mat[i, 1, 0] = mat[i, 0, 1] = a10
+            mat[i, 1, 1] = a11
+            mat[i, 2, 0] = mat[i, 0, 2] = a20
+            mat[i, 2, 1] = mat[i, 1, 2] = a21
+            mat[i, 2, 2] = a22
+            mat[i, 3, 0] = mat[i, 0, 3] = a30
+            mat[i, 3, 1] = mat[i, 1, 3] = a31
+            mat[i, 3, 2] = mat[i, 2, 3] = a32
+            mat[i, 3, 3] = a33
             S[n_s] = i
             n_s += 1
             continue
-        # eliminate f_i = A⁻¹ (c_i − W_iᵀ a):  K += W_i A⁻¹ W_iᵀ,  r += W_i A⁻¹ c_i
-        _accumulate(mat, i, N, c0, c1, c2, c3, rx, ry, G)
-    # the payload block
+        mat[i, 4, 0] = n00
+        mat[i, 5, 0] = mat[i, 4, 1] = n10
+        mat[i, 5, 1] = n11
+        mat[i, 6, 0] = mat[i, 4, 2] = n20
+        mat[i, 6, 1] = mat[i, 5, 2] = n21
+        mat[i, 6, 2] = n22
+        mat[i, 7, 0] = mat[i, 4, 3] = n30
+        mat[i, 7, 1] = mat[i, 5, 3] = n31
+        mat[i, 7, 2] = mat[i, 6, 3] = n32
+        mat[i, 7, 3] = n33
+        # eliminate f_i = A⁻¹ (c_i − W_iᵀ a), W_i = [[I, 0], [(−r_y, r_x, 0), 1]]: with
+        # B = W_i A⁻¹ (A⁻¹'s rows 0..2, row 3 = −r_y row 0 + r_x row 1 + row 3),
+        # K += B W_iᵀ (column 3 of it = −r_y B[:, 0] + r_x B[:, 1] + B[:, 3]), r += B c_i
+        b30 = -ry * n00 + rx * n10 + n30
+        b31 = -ry * n10 + rx * n11 + n31
+        b32 = -ry * n20 + rx * n21 + n32
+        b33 = -ry * n30 + rx * n31 + n33
+        k00 += n00
+        k10 += n10
+        k11 += n11
+        k20 += n20
+        k21 += n21
+        k22 += n22
+        k30 += b30
+        k31 += b31
+        k32 += b32
+        k33 += -ry * b30 + rx * b31 + b33
+        q0 += n00 * c0 + n10 * c1 + n20 * c2 + n30 * c3
+        q1 += n10 * c0 + n11 * c1 + n21 * c2 + n31 * c3
+        q2 += n20 * c0 + n21 * c1 + n22 * c2 + n32 * c3
+        q3 += b30 * c0 + b31 * c1 + b32 * c2 + b33 * c3
+    # the payload block: K a = r, or the dense fallback over the robots in S
+    a0 = a1 = a2 = a3 = 0.0
     if status == OK:
-        for a in range(K):
-            for b in range(K):
-                mat[N, K + a, b] = mat[N, a, b]
-        if not _chol(mat, N, K, K):
+        a0, a1, a2, a3, ok = _spd4_solve(
+            k00, k10, k11, k20, k21, k22, k30, k31, k32, k33, q0, q1, q2, q3
+        )
+        if not ok:
             status = CHAIN_SINGULAR
-    if status == OK:
-        if n_s == 0:
-            for a in range(K):
-                G[1, a] = G[0, a]
-            _chol_solve(mat, N, K, K, G, 1)
-        else:
-            rc = _dense_fallback(P, W, n_s, F)
-            if rc < tol:
-                status = CHAIN_SINGULAR
-                info = rc
-    if status == OK:
-        a0 = G[1, 0]
-        a1 = G[1, 1]
-        a2 = G[1, 2]
-        a3 = G[1, 3]
-        # wrenches of the eliminated robots, then every robot's ζ̇ = L⁻ᵀ (z − Y f)
-        for i in range(N):
-            n = ints[i, 0]
-            nd = n + 2
-            zo = ints[i, 1] + n + 3
-            if att[i] != 0:
-                is_s = False
-                for k in range(n_s):
-                    if S[k] == i:
-                        is_s = True
-                if not is_s:
-                    rx = vec[i, 3, 0]
-                    ry = vec[i, 3, 1]
-                    w0 = vec[i, 2, 0] - (a0 - a3 * ry)
-                    w1 = vec[i, 2, 1] - (a1 + a3 * rx)
-                    w2 = vec[i, 2, 2] - a2
-                    w3 = vec[i, 2, 3] - a3
-                    for a in range(K):
-                        F[i, a] = (
-                            mat[i, K + a, 0] * w0
-                            + mat[i, K + a, 1] * w1
-                            + mat[i, K + a, 2] * w2
-                            + mat[i, K + a, 3] * w3
-                        )
-            f0 = F[i, 0]
-            f1 = F[i, 1]
-            f2 = F[i, 2]
-            f3 = F[i, 3]
-            for r in range(nd - 1, -1, -1):
-                acc = rob[i, r, ndm + K] - (
-                    rob[i, r, ndm] * f0
-                    + rob[i, r, ndm + 1] * f1
-                    + rob[i, r, ndm + 2] * f2
-                    + rob[i, r, ndm + 3] * f3
-                )
-                for k in range(r + 1, nd):
-                    acc -= rob[i, k, r] * dy[zo + k]
-                dy[zo + r] = acc / rob[i, r, r]
-        for a in range(K):
-            dy[pz + a] = y[pz + K + a]
-            dy[pz + K + a] = G[1, a]
-        finite = True
-        for a in range(dy.shape[0]):
-            finite = finite and math.isfinite(dy[a])
-        if not finite:
-            status = NOT_FINITE
+    if status == OK and n_s > 0:
+        # the dense fallback is a call, so not here (a call's error path would keep numba
+        # from pruning the reference counts of every array argument): K and r for it
+        mat[N, 0, 0] = k00
+        mat[N, 1, 0] = mat[N, 0, 1] = k10
+        mat[N, 1, 1] = k11
+        mat[N, 2, 0] = mat[N, 0, 2] = k20
+        mat[N, 2, 1] = mat[N, 1, 2] = k21
+        mat[N, 2, 2] = k22
+        mat[N, 3, 0] = mat[N, 0, 3] = k30
+        mat[N, 3, 1] = mat[N, 1, 3] = k31
+        mat[N, 3, 2] = mat[N, 2, 3] = k32
+        mat[N, 3, 3] = k33
+        G[0, 0] = q0
+        G[0, 1] = q1
+        G[0, 2] = q2
+        G[0, 3] = q3
+        status = FALLBACK
+        info = float(n_s)
+    G[1, 0] = a0
+    G[1, 1] = a1
+    G[1, 2] = a2
+    G[1, 3] = a3
     return status, info
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _accumulate(
+@njit(cache=True, error_model="numpy")
+def _fallback(
     mat: np.ndarray,
-    i: int,
-    N: int,
-    c0: float,
-    c1: float,
-    c2: float,
-    c3: float,
-    rx: float,
-    ry: float,
+    vec: np.ndarray,
+    S: np.ndarray,
     G: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """K += W_i A⁻¹ W_iᵀ (mat[N, 0:4]) and r += W_i A⁻¹ c_i (G[0]) with A⁻¹ in mat[i, 4:8] and
-    W_i = [[I, 0], [(−r_y, r_x, 0), 1]].
+    F: np.ndarray,
+    tol: float,
+    status: int,
+    info: float,
+) -> tuple[int, float, int]:  # pragma: no cover - compiled
+    """After :func:`_evaluate`'s (status, info): for :data:`FALLBACK` (info = n_s robots in S)
+    the dense fallback, giving (OK or CHAIN_SINGULAR, rcond, n_s); otherwise (status, info, 0).
+    Then :func:`_finish` completes the evaluation when the status is OK. Called only when the
+    status is FALLBACK (not inlined: an inlined copy's array arguments would be reference
+    counted at every stage)."""
+    n_s = 0
+    if status == FALLBACK:
+        n_s = int(info)
+        rc = _dense_fallback(mat, vec, S, G, n_s, F, tol)
+        status = OK if rc >= tol else CHAIN_SINGULAR
+        info = 0.0 if rc >= tol else rc
+    return status, info, n_s
 
-    B = W_i A⁻¹ has A⁻¹'s rows 0..2 and row 3 = −r_y row 0 + r_x row 1 + row 3; then
-    (B W_iᵀ)[a] = (B[a, 0], B[a, 1], B[a, 2], −r_y B[a, 0] + r_x B[a, 1] + B[a, 3]).
-    """
-    for a in range(4):
-        if a < 3:
-            b0 = mat[i, 4 + a, 0]
-            b1 = mat[i, 4 + a, 1]
-            b2 = mat[i, 4 + a, 2]
-            b3 = mat[i, 4 + a, 3]
-        else:
-            b0 = -ry * mat[i, 4, 0] + rx * mat[i, 5, 0] + mat[i, 7, 0]
-            b1 = -ry * mat[i, 4, 1] + rx * mat[i, 5, 1] + mat[i, 7, 1]
-            b2 = -ry * mat[i, 4, 2] + rx * mat[i, 5, 2] + mat[i, 7, 2]
-            b3 = -ry * mat[i, 4, 3] + rx * mat[i, 5, 3] + mat[i, 7, 3]
-        mat[N, a, 0] += b0
-        mat[N, a, 1] += b1
-        mat[N, a, 2] += b2
-        mat[N, a, 3] += -ry * b0 + rx * b1 + b3
-        G[0, a] += b0 * c0 + b1 * c1 + b2 * c2 + b3 * c3
+
+@njit(cache=True, error_model="numpy")
+def _finish(
+    ints: np.ndarray,
+    rob: np.ndarray,
+    vec: np.ndarray,
+    mat: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    ys: np.ndarray,
+    yr: int,
+    att: np.ndarray,
+    dys: np.ndarray,
+    dr: int,
+    F: np.ndarray,
+    n_s: int,
+) -> int:  # pragma: no cover - compiled
+    """The end of :func:`_evaluate` with the payload acceleration a in G[1] (and the
+    wrenches of the n_s robots in S in F): the eliminated robots' ``f_i = A_i⁻¹ (c_i −
+    W_iᵀ a)``, every robot's ``ζ̇ = L⁻ᵀ (z − Y f)`` and the payload rows of dys[dr].
+    Returns :data:`NOT_FINITE` if any entry of dys[dr] is not finite, else :data:`OK`. (A
+    separate function without calls: its reference counts are pruned, and so are
+    :func:`_evaluate`'s.)"""
+    N = ints.shape[0]
+    ndm = rob.shape[1]
+    pz = ys.shape[1] - 2 * K
+    a0 = G[1, 0]
+    a1 = G[1, 1]
+    a2 = G[1, 2]
+    a3 = G[1, 3]
+    for i in range(N):
+        n = ints[i, 0]
+        nd = n + 2
+        zo = ints[i, 1] + n + 3
+        if att[i] != 0:
+            is_s = False
+            for k in range(n_s):
+                if S[k] == i:
+                    is_s = True
+            if not is_s:
+                w0 = vec[i, 2, 0] - (a0 - a3 * vec[i, 3, 1])
+                w1 = vec[i, 2, 1] - (a1 + a3 * vec[i, 3, 0])
+                w2 = vec[i, 2, 2] - a2
+                w3 = vec[i, 2, 3] - a3
+                for a in range(K):
+                    F[i, a] = (
+                        mat[i, K + a, 0] * w0
+                        + mat[i, K + a, 1] * w1
+                        + mat[i, K + a, 2] * w2
+                        + mat[i, K + a, 3] * w3
+                    )
+        f0 = F[i, 0]
+        f1 = F[i, 1]
+        f2 = F[i, 2]
+        f3 = F[i, 3]
+        for r in range(nd - 1, -1, -1):
+            acc = rob[i, r, ndm + 4] - (
+                rob[i, r, ndm] * f0
+                + rob[i, r, ndm + 1] * f1
+                + rob[i, r, ndm + 2] * f2
+                + rob[i, r, ndm + 3] * f3
+            )
+            for k in range(r + 1, nd):
+                acc -= rob[i, k, r] * dys[dr, zo + k]
+            dys[dr, zo + r] = acc * rob[i, r, ndm + 5]
+    finite = True
+    for a in range(K):
+        dys[dr, pz + a] = ys[yr, pz + K + a]
+        dys[dr, pz + K + a] = G[1, a]
+    for a in range(dys.shape[1]):
+        finite = finite and math.isfinite(dys[dr, a])
+    return OK if finite else NOT_FINITE
 
 
 @njit(cache=True, error_model="numpy")
 def _dense_fallback(
-    P: Params, W: Workspace, n_s: int, F: np.ndarray
+    mat: np.ndarray,
+    vec: np.ndarray,
+    S: np.ndarray,
+    G: np.ndarray,
+    n_s: int,
+    F: np.ndarray,
+    tol: float,
 ) -> float:  # pragma: no cover - compiled
-    """Solve for the wrenches of the robots in W.S[:n_s] (not eliminable on their own) and the
+    """Solve for the wrenches of the robots in S[:n_s] (not eliminable on their own) and the
     payload acceleration: ``(A_S + W_Sᵀ K⁻¹ W_S) f_S = c_S − W_Sᵀ K⁻¹ r``, then
-    ``a = K⁻¹ (r + W_S f_S)``. Writes F rows of S and a (W.glob[1]); returns the reciprocal
-    condition number of the Jacobi-scaled system (0 when it is not positive definite).
-    Allocates: it runs only at the instants an arm is at its own singularity."""
+    ``a = K⁻¹ (r + W_S f_S)``, with K in mat[N, 0:4], r in G[0], A_i in mat[i, 0:4], c_i and
+    r_i in vec[i, 2:4]. Writes F rows of S and a (G[1]); returns the reciprocal condition
+    number of the Jacobi-scaled system (0 when it is not positive definite; then F and a are
+    not written). Allocates: it runs only at the instants an arm is at its own singularity."""
     m = K * n_s
-    N = P.ints.shape[0]
-    mat = W.mat
-    kr0 = W.glob[0]
-    # K⁻¹ from K's factor in mat[N, 4:8], column by column
+    N = mat.shape[0] - 1
+    kr0 = G[0]
+    # K's factor in mat[N, 4:8], then K⁻¹ column by column
+    for a in range(K):
+        for b in range(K):
+            mat[N, K + a, b] = mat[N, a, b]
+    _chol(mat, N, K, K)
     Kinv = np.zeros((K, K))
     for b in range(K):
         Kinv[b, b] = 1.0
@@ -968,11 +1329,11 @@ def _dense_fallback(
     # Wt (m × 4): the stacked W_iᵀ of S
     Wt = np.zeros((m, K))
     for s in range(n_s):
-        i = W.S[s]
+        i = S[s]
         for a in range(K):
             Wt[K * s + a, a] = 1.0
-        Wt[K * s + 0, 3] = -W.vec[i, 3, 1]
-        Wt[K * s + 1, 3] = W.vec[i, 3, 0]
+        Wt[K * s + 0, 3] = -vec[i, 3, 1]
+        Wt[K * s + 1, 3] = vec[i, 3, 0]
     WK = np.zeros((m, K))
     for a in range(m):
         for b in range(K):
@@ -986,37 +1347,36 @@ def _dense_fallback(
                 H[0, a, b] += WK[a, k] * Wt[b, k]
     rhs = np.empty(m)
     for s in range(n_s):
-        i = W.S[s]
+        i = S[s]
         for a in range(K):
             for b in range(K):
                 H[0, K * s + a, K * s + b] += mat[i, a, b]
-            val = W.vec[i, 2, a]
+            val = vec[i, 2, a]
             for k in range(K):
                 val -= WK[K * s + a, k] * kr0[k]
             rhs[K * s + a] = val
     for a in range(m):
         H[0, 3 * m, a] = H[0, a, a]
     rc = _spd_inverse_rcond(H, 0, m)
-    if rc < P.glob[11]:
-        return rc
-    rr = np.empty(K)
-    for a in range(K):
-        rr[a] = kr0[a]
-    for s in range(n_s):
-        i = W.S[s]
+    if rc >= tol:
+        rr = np.empty(K)
+        for a in range(K):
+            rr[a] = kr0[a]
+        for s in range(n_s):
+            i = S[s]
+            for a in range(K):
+                val = 0.0
+                for b in range(m):
+                    val += H[0, m + K * s + a, b] * rhs[b]
+                F[i, a] = val
+            for a in range(K):
+                for b in range(K):
+                    rr[a] += Wt[K * s + b, a] * F[i, b]
         for a in range(K):
             val = 0.0
-            for b in range(m):
-                val += H[0, m + K * s + a, b] * rhs[b]
-            F[i, a] = val
-        for a in range(K):
             for b in range(K):
-                rr[a] += Wt[K * s + b, a] * F[i, b]
-    for a in range(K):
-        val = 0.0
-        for b in range(K):
-            val += Kinv[a, b] * rr[b]
-        W.glob[1, a] = val
+                val += Kinv[a, b] * rr[b]
+            G[1, a] = val
     return rc
 
 
@@ -1036,45 +1396,11 @@ def step(
     """One step of ``dt`` with U held: classic RK4 (method 0) or semi-implicit Euler (1, the
     velocities first, then the configuration with the new velocities). Writes y_new and the
     first stage's wrenches F0. Returns (status, stage 0..3 that failed, info)."""
-    ks = W.stages
-    n = y.shape[0]
-    n_stages = 4 if method == RK4 else 1
-    # One call site of evaluate (LLVM inlines it once, not four times: compile time); the
-    # first stage's wrenches go to F0, the later ones to scratch.
-    for stage in range(n_stages):
-        if stage > 0:
-            h = dt if stage == 3 else 0.5 * dt
-            for a in range(n):
-                ks[4, a] = y[a] + h * ks[stage - 1, a]
-        src = y if stage == 0 else ks[4]
-        F_out = F0 if stage == 0 else W.aux[0]
-        st, info = evaluate(P, W, src, U, att, ks[stage], F_out, W.aux[1])
-        if st != OK:
-            return st, stage, info
-    if method == RK4:
-        h6 = dt / 6.0
-        for a in range(n):
-            y_new[a] = y[a] + h6 * (ks[0, a] + 2.0 * (ks[1, a] + ks[2, a]) + ks[3, a])
-        return OK, 0, 0.0
-    for a in range(n):
-        y_new[a] = y[a]
-    for i in range(P.ints.shape[0]):
-        na = P.ints[i, 0]
-        o = P.ints[i, 1]
-        zo = o + na + 3
-        for a in range(na + 2):
-            y_new[zo + a] += dt * ks[0, zo + a]
-        th = y[o + 2]
-        v = y_new[zo]
-        y_new[o] += dt * v * math.cos(th)
-        y_new[o + 1] += dt * v * math.sin(th)
-        for a in range(na + 1):
-            y_new[o + 2 + a] += dt * y_new[zo + 1 + a]
-    pz = n - 2 * K
-    for a in range(K):
-        y_new[pz + K + a] += dt * ks[0, pz + K + a]
-        y_new[pz + a] += dt * y_new[pz + K + a]
-    return OK, 0, 0.0
+    status, stage, _, info = _advance(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, W.stages,
+        W.aux, y, U, att, dt, 1, method, y_new, F0, False,
+    )  # fmt: skip
+    return status, stage, info
 
 
 @njit(cache=True, error_model="numpy")
@@ -1093,14 +1419,111 @@ def plant_advance(
     loop calling from another njit function (contract: :mod:`comanip.compiled`). F0 gets the
     grasp wrenches at the start of the last step taken. Returns (status, steps completed, info);
     on a failure y holds the state at the start of the failing step."""
-    y_new = W.stages[5]
-    for s in range(n_steps):
-        st, _, info = step(P, W, y, U, att, dt, method, y_new, F0)
-        if st != OK:
-            return st, s, info
-        for a in range(y.shape[0]):
-            y[a] = y_new[a]
-    return OK, n_steps, 0.0
+    status, _, done, info = _advance(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, W.stages,
+        W.aux, y, U, att, dt, n_steps, method, W.stages[5], F0, True,
+    )  # fmt: skip
+    return status, done, info
+
+
+@njit(cache=True, error_model="numpy")
+def _advance(
+    ints: np.ndarray,
+    rows: np.ndarray,
+    pay: np.ndarray,
+    bd: np.ndarray,
+    rob: np.ndarray,
+    jac: np.ndarray,
+    vec: np.ndarray,
+    mat: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    ks: np.ndarray,
+    aux: np.ndarray,
+    y: np.ndarray,
+    U: np.ndarray,
+    att: np.ndarray,
+    dt: float,
+    n_steps: int,
+    method: int,
+    y_new: np.ndarray,
+    F0: np.ndarray,
+    in_place: bool,
+) -> tuple[int, int, int, float]:  # pragma: no cover - compiled
+    """:func:`step` (n_steps = 1, not in place) and :func:`plant_advance` (in place: y_new is
+    copied back into y after each step) on the members of Params and Workspace: one function
+    with the loop over steps inside, so that the reference counts of its array arguments are
+    updated once per call, not per step. The stage state is row 4 of the stage array ks, the
+    stages k1..k4 its rows 0..3; every stage writes its wrenches into F0, the first stage's are
+    kept in aux[0] and put back at the end (rows and copies: no views). Returns (status, stage
+    that failed, steps completed, info)."""
+    n = y.shape[0]
+    N = ints.shape[0]
+    n_stages = 4 if method == RK4 else 1
+    status = OK
+    failed = 0
+    info = 0.0
+    done = 0
+    while status == OK and done < n_steps:
+        for a in range(n):
+            ks[4, a] = y[a]
+        for stage in range(n_stages):
+            if status != OK:
+                continue
+            if stage > 0:
+                h = dt if stage == 3 else 0.5 * dt
+                for a in range(n):
+                    ks[4, a] = y[a] + h * ks[stage - 1, a]
+            st, inf = _evaluate(
+                ints, rows, pay, bd, rob, jac, vec, mat, G, S, ks, 4, U, att, ks, stage, F0,
+                aux, 1,
+            )  # fmt: skip
+            n_s = 0
+            if st == FALLBACK:
+                st, inf, n_s = _fallback(mat, vec, S, G, F0, pay[11], st, inf)
+            if st == OK:
+                st = _finish(ints, rob, vec, mat, G, S, ks, 4, att, ks, stage, F0, n_s)
+            if st != OK:
+                status = st
+                failed = stage
+                info = inf
+            if stage == 0 and n_stages > 1:
+                for i in range(N):
+                    for b in range(K):
+                        aux[0, i, b] = F0[i, b]
+        if n_stages > 1 and (status == OK or failed > 0):
+            for i in range(N):
+                for b in range(K):
+                    F0[i, b] = aux[0, i, b]
+        if status == OK and method == RK4:
+            h6 = dt / 6.0
+            for a in range(n):
+                y_new[a] = y[a] + h6 * (ks[0, a] + 2.0 * (ks[1, a] + ks[2, a]) + ks[3, a])
+        elif status == OK:
+            for a in range(n):
+                y_new[a] = y[a]
+            for i in range(N):
+                na = ints[i, 0]
+                o = ints[i, 1]
+                zo = o + na + 3
+                for a in range(na + 2):
+                    y_new[zo + a] += dt * ks[0, zo + a]
+                th = y[o + 2]
+                v = y_new[zo]
+                y_new[o] += dt * v * math.cos(th)
+                y_new[o + 1] += dt * v * math.sin(th)
+                for a in range(na + 1):
+                    y_new[o + 2 + a] += dt * y_new[zo + 1 + a]
+            pz = n - 2 * K
+            for a in range(K):
+                y_new[pz + K + a] += dt * ks[0, pz + K + a]
+                y_new[pz + a] += dt * y_new[pz + K + a]
+        if status == OK:
+            if in_place:
+                for a in range(n):
+                    y[a] = y_new[a]
+            done += 1
+    return status, failed, done, info
 
 
 @njit(cache=True, error_model="numpy")

@@ -88,7 +88,7 @@ def _workspace(N: int, nmax: int, size: int) -> kern.Workspace:
     nd = nmax + 2
     return kern.Workspace(
         body=np.zeros((nd, kern.NBF)),
-        rob=np.zeros((N, nd, nd + 5)),
+        rob=np.zeros((N, nd, nd + 6)),
         jac=np.zeros((N, 5, nd)),
         vec=np.zeros((N, 5, _K)),
         mat=np.zeros((N + 1, 3 * _K + 1, _K)),
