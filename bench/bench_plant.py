@@ -20,13 +20,16 @@ PATH] [--compiled-only]``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib.util
 import os
 import platform
 import sys
+import tempfile
 import time
 import timeit
 from collections.abc import Callable
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
@@ -88,8 +91,16 @@ def pinocchio_section() -> None:
 
 
 def load_kernels(path: str) -> ModuleType:
-    """Another revision's kernel file as its own module (its own numba cache entries)."""
-    spec = importlib.util.spec_from_file_location("baseline_kernels", path)
+    """Another revision's kernel file as its own module. It is imported from a copy named by
+    its content's hash (numba's cache next to the file then belongs to this module name only,
+    and a second run loads the compiled baseline instead of compiling it again)."""
+    text = Path(path).read_bytes()
+    home = Path(tempfile.gettempdir()) / f"comanip-bench-{hashlib.sha1(text).hexdigest()[:12]}"
+    home.mkdir(exist_ok=True)
+    copy = home / "baseline_kernels.py"
+    if not copy.exists():
+        copy.write_bytes(text)
+    spec = importlib.util.spec_from_file_location("baseline_kernels", copy)
     if spec is None or spec.loader is None:
         raise SystemExit(f"--baseline: cannot import {path!r}")
     mod = importlib.util.module_from_spec(spec)
