@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import importlib.metadata
 import io
 import json
 import os
@@ -178,6 +179,15 @@ def _modules_after(argv: list[str], heavy: tuple[str, ...]) -> list[str]:
 def test_run_without_figures_does_not_import_matplotlib(tmp_path: Path) -> None:
     argv = ["run", str(GOOD), "--out", str(tmp_path / "r"), "--no-plots", *SHORT]
     assert _modules_after(argv, ("matplotlib", "mujoco", "dask", "distributed")) == []
+
+
+def test_run_on_the_compiled_backend_does_not_import_pinocchio(tmp_path: Path) -> None:
+    # the plant's data types live in comanip.plant_types, meta.json reads pin's version from
+    # its distribution: only the Pinocchio backend (and URDF robots) load Pinocchio
+    argv = ["run", str(GOOD), "--out", str(tmp_path / "r"), "--no-plots", "--backend", "compiled"]
+    assert _modules_after([*argv, *SHORT], ("pinocchio", "comanip.plant")) == []
+    meta = json.loads((tmp_path / "r" / "meta.json").read_text())
+    assert meta["versions"]["pinocchio"] == importlib.metadata.version("pin")
 
 
 def test_replay_imports_neither_matplotlib_nor_scipy(short_run: Path, tmp_path: Path) -> None:

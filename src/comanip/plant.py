@@ -127,7 +127,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -137,6 +137,13 @@ from scipy.linalg import lapack
 
 from comanip.errors import ConfigError, DimensionError, ModelError, SingularityError
 from comanip.payload import Payload
+from comanip.plant_types import (
+    DEFAULT_BAUMGARTE,
+    DEFAULT_SINGULARITY_TOLERANCE,
+    Energy,
+    PlantAccelerations,
+    PlantState,
+)
 from comanip.rigid_body import RigidBodyInertia
 from comanip.robots.description import Joint, MobileManipulator, Transform
 from comanip.signals import Measurement
@@ -154,77 +161,10 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
-DEFAULT_BAUMGARTE: tuple[float, float] = (20.0, 20.0)
-"""Default Baumgarte gains (α, β) of ``ë + 2 α ė + β² e = 0``, 1/s."""
-
-DEFAULT_SINGULARITY_TOLERANCE: float = 1e-12
-"""Default lower bound on the reciprocal condition number of the Jacobi-scaled G = A H⁻¹ Aᵀ."""
-
 # Rows (x, y, z, ω_z) of a 6-D (linear-first) frame quantity: the 4-DoF task.
 _TASK_ROWS = np.array([0, 1, 2, 5])
 _K = 4  # task dimension
 _METHODS = ("rk4", "semi_implicit_euler")
-
-
-@dataclass(frozen=True)
-class PlantState:
-    """The explicit state of the plant, which is also what a controller may measure.
-
-    Attributes
-    ----------
-    t : float
-        Time, s.
-    q : tuple of ndarray
-        Per robot ``(x, y, heading, q_1..n)``.
-    zeta : tuple of ndarray
-        Per robot the reduced velocity ``(v, ω, q̇_1..n)``.
-    X_o : ndarray, shape (4,)
-        Object pose ``(x, y, z, β)`` of its mass centre.
-    V_o : ndarray, shape (4,)
-        World-aligned object velocity ``(ẋ, ẏ, ż, β̇)``.
-    attached : tuple of bool
-        Which grasps are currently held.
-    """
-
-    t: float
-    q: tuple[FloatArray, ...]
-    zeta: tuple[FloatArray, ...]
-    X_o: FloatArray
-    V_o: FloatArray
-    attached: tuple[bool, ...]
-
-
-@dataclass(frozen=True)
-class PlantAccelerations:
-    """The solution of the KKT system at one state.
-
-    Attributes
-    ----------
-    dzeta : tuple of ndarray
-        Per robot ζ̇.
-    dV_o : ndarray, shape (4,)
-        Object acceleration (world-aligned).
-    grasp_wrenches : ndarray, shape (N, 4)
-        Wrench robot i applies to the object, world-aligned at the grasp point
-        ``(f_x, f_y, f_z, m_z)``; zero rows for released grasps.
-    """
-
-    dzeta: tuple[FloatArray, ...]
-    dV_o: FloatArray
-    grasp_wrenches: FloatArray
-
-
-@dataclass(frozen=True)
-class Energy:
-    """Mechanical energy of the whole system (robots and object), J."""
-
-    kinetic: float
-    potential: float
-
-    @property
-    def total(self) -> float:
-        """Kinetic plus potential energy."""
-        return self.kinetic + self.potential
 
 
 def _yaw(R: FloatArray) -> float:

@@ -717,14 +717,17 @@ def _layout(header: tuple[str, ...], body: Sequence[tuple[str, ...]]) -> str:
 
 # --------------------------------------------------------------------------- files
 def versions() -> dict[str, str]:
-    """Versions of comanip, numpy, Pinocchio and Python (for meta.json)."""
+    """Versions of comanip, numpy, Pinocchio and Python (for meta.json).
+
+    Pinocchio's is its installed distribution's (``pin``), read without importing it: a run on
+    the compiled backend never loads Pinocchio."""
+    from importlib import metadata
+
     import comanip
 
     try:
-        import pinocchio as pin
-
-        pin_version = str(pin.__version__)
-    except ImportError:  # pragma: no cover - pin is a dependency
+        pin_version = metadata.version("pin")
+    except metadata.PackageNotFoundError:  # pragma: no cover - pin is a dependency
         pin_version = "unavailable"
     return {
         "comanip": comanip.__version__,

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from comanip.compiled import _kernels as kern
 from comanip.errors import ConfigError, DimensionError, ModelError, SingularityError
 from comanip.payload import Payload
-from comanip.plant import (
+from comanip.plant_types import (
     DEFAULT_BAUMGARTE,
     DEFAULT_SINGULARITY_TOLERANCE,
     Energy,

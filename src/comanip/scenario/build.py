@@ -579,13 +579,15 @@ def build_plant(
     ConfigError
         If the plant refuses an option (``plant.*``) or the payload (``payload.task_dim``).
     """
-    from comanip.plant import Plant
-
-    cls: type[Plant] | type[CompiledPlant] = Plant
-    if sc.plant.engine == "compiled":
+    cls: type[Plant] | type[CompiledPlant]
+    if sc.plant.engine == "compiled":  # without importing Pinocchio (comanip.plant)
         from comanip.compiled import CompiledPlant
 
         cls = CompiledPlant
+    else:
+        from comanip.plant import Plant
+
+        cls = Plant
     kwargs: dict[str, Any] = {"gravity": sc.plant.gravity}
     if sc.plant.baumgarte is not None:
         kwargs["baumgarte"] = tuple(sc.plant.baumgarte)
