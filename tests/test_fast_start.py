@@ -71,15 +71,16 @@ def test_validate_still_checks_the_start_pose_and_the_controller() -> None:
 
 
 def test_the_plant_is_built_on_first_use() -> None:
+    # brahmi2013 runs on the compiled backend: its kernels (and numba) load with the plant
     got = _modules_after(
         "from comanip.scenario import build, load_scenario\n"
         "built = build(load_scenario('brahmi2013'))\n"
-        "before = 'pinocchio' in sys.modules\n"
+        "before = 'comanip.compiled._kernels' in sys.modules\n"
         "plant = built.plant\n"
         "state = built.initial_state\n"
         "assert built.plant is plant and built.initial_state is state\n"
         "assert state.attached == (True, True) and plant.n_robots == 2\n"
-        "rc = 0 if (not before and 'pinocchio' in sys.modules) else 1"
+        "rc = 0 if (not before and 'comanip.compiled._kernels' in sys.modules) else 1"
     )
     assert got["rc"] == 0
 

@@ -265,7 +265,11 @@ def test_release_and_attach_events() -> None:
     # Held, and held again after the attach: it transmits (its vertical force is not a fair test
     # here: after a 10 ms safe stop on this fast 0.1 s trajectory the squeeze redistributes it).
     assert np.all(np.linalg.norm(r.grasp_wrenches[~released, 1], axis=1) > 1.0)
-    assert np.all(r.grasp_residual[released, 1] == 0.0)
+    # The residual of row k is the guard's, of x_k before the events at t_k are applied: at the
+    # release instant the grasp is still held (a rounding-level residual), after it 0 exactly.
+    at_release = np.isclose(r.t, 0.01, rtol=0.0, atol=1e-12)
+    assert np.all(np.abs(r.grasp_residual[at_release, 1]) < 1e-12)
+    assert np.all(r.grasp_residual[released & ~at_release, 1] == 0.0)
     assert [e["kind"] for e in r.meta["events"]] == ["release", "attach"]
     assert [(k, i) for k, i, _ in ctrl.events] == [("release", 1), ("attach", 1)]
     np.testing.assert_allclose([t for _, _, t in ctrl.events], [0.015, 0.02], atol=1e-12)
