@@ -496,8 +496,9 @@ def test_ctrl_c_stops_the_cli_sweep_with_130_and_a_rerun_does_only_the_rest(
 ) -> None:
     import time
 
-    # 16 runs of 0.5 s: longer than the client's first batch of rows (FLUSH_INTERVAL_S).
-    text = TINY.replace("duration = 0.02", "duration = 0.5").replace("count = 2", "count = 4")
+    # 64 runs of 2 s: the study must outlast the client's first batch of rows (FLUSH_INTERVAL_S)
+    # by far, or on a quiet machine it ends before the interrupt (16 runs of 0.5 s did: exit 0).
+    text = TINY.replace("duration = 0.02", "duration = 2.0").replace("count = 2", "count = 16")
     path = _write(tmp_path, text)
     out = tmp_path / "o"
     cmd = [sys.executable, "-m", "comanip", "--quiet", "sweep", str(path), "--workers", "0"]
@@ -510,7 +511,7 @@ def test_ctrl_c_stops_the_cli_sweep_with_130_and_a_rerun_does_only_the_rest(
     assert proc.returncode == 130, err
     assert err.strip().splitlines() == ["comanip: interrupted by SIGINT"]
     done = len(RunCache(out / "cache").keys())
-    assert 2 <= done < 16
+    assert 2 <= done < 64
     plan = plan_study(path)
     stats = run_study(plan.runs, RunCache(out / "cache"))
-    assert stats.n_cached == done and stats.n_executed == 16 - done
+    assert stats.n_cached == done and stats.n_executed == 64 - done
