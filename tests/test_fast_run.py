@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import comanip
 from comanip.cli import main
 from comanip.plots import FIGURES, _figure_bytes, plot_result
 from comanip.results import _csv_text, load_result
@@ -217,21 +218,30 @@ def test_warmup_runs_cover_every_kernel_module() -> None:
     assert found == set(KERNEL_MODULES)
 
 
+def _numba_cache_files() -> dict[Path, int]:
+    """Every numba cache data file of comanip's kernels, with its modification time (ns)."""
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    where = Path(root) if root else Path(comanip.__file__).parent
+    return {p: p.stat().st_mtime_ns for p in where.rglob("*.nbc")}
+
+
 @pytest.mark.slow
-def test_warmup_fills_an_empty_cache_and_a_second_call_compiles_nothing(tmp_path: Path) -> None:
-    """``comanip warmup`` on an empty numba cache (NUMBA_CACHE_DIR) writes cache files for
-    the kernels; called again it loads them all and compiles nothing (minutes of CPU)."""
-    cache = tmp_path / "numba-cache"
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+def test_warmup_fills_the_cache_and_a_second_call_compiles_nothing() -> None:
+    """``comanip warmup`` leaves a cache file for every kernel signature its runs use: called
+    again it loads them all and compiles nothing, and writes no cache file.
+
+    The warm-up from an empty cache is the install step's (the Makefile runs it on the fresh
+    clone before the tests, so a failing one fails ``make test``; bench/bench_backend.py times
+    a cold compile): here the first call compiles only what is missing from the cache the tests
+    run on (nothing after the install step), instead of compiling every kernel a second time
+    in a temporary cache (minutes of CPU on both cores, a quarter of the suite)."""
     cmd = [sys.executable, "-m", "comanip", "warmup", "--jobs", "2"]
-    first = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=3000)
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=3000)
     assert first.returncode == 0, first.stderr
-    index = list(cache.rglob("*.nbi"))
-    data = list(cache.rglob("*.nbc"))
-    assert len(index) >= 10 and len(data) >= len(index)
-    compiled = int(first.stdout.split("warm-up: ")[1].split()[0])
-    assert compiled >= len(index)
-    second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=3000)
+    files = _numba_cache_files()
+    second = subprocess.run(cmd, capture_output=True, text=True, timeout=3000)
     assert second.returncode == 0, second.stderr
-    assert second.stdout.startswith("warm-up: 0 kernel signatures compiled")
-    assert sorted(cache.rglob("*.nbc")) == sorted(data)  # nothing new written
+    assert second.stdout.startswith("warm-up: 0 kernel signatures compiled"), second.stdout
+    loaded = int(second.stdout.split("compiled, ")[1].split()[0])
+    assert 10 <= loaded <= len(files)  # one data file per signature it loaded
+    assert _numba_cache_files() == files  # nothing new written, nothing rewritten
