@@ -25,7 +25,12 @@ from comanip.errors import ConfigError  # noqa: E402
 from comanip.payload import grasp_poses  # noqa: E402
 from comanip.rigid_body import mass_matrix  # noqa: E402
 from comanip.robots import li_ge_wang_2008  # noqa: E402
-from comanip.robots.assembly import assemble_robot, default_posture, pose_residual  # noqa: E402
+from comanip.robots.assembly import (  # noqa: E402
+    assemble_robot,
+    default_posture,
+    pose_residual,
+    vertical_reach,
+)
 from comanip.robots.description import (  # noqa: E402
     Arm,
     Joint,
@@ -538,9 +543,42 @@ def test_a_start_outside_the_joint_limits_is_refused_naming_the_joint() -> None:
 
 def test_an_out_of_reach_6d_start_is_refused() -> None:
     robot = _panda()
+    height, reach = vertical_reach(robot)
     target = np.concatenate([[0.0, 0.0, 3.0], np.eye(3).reshape(9)])
-    with pytest.raises(ConfigError, match=r"robot 2 \('r'\): cannot assemble: out of reach"):
+    assert 3.0 - height > reach  # refused by the height bound, before the search
+    with pytest.raises(
+        ConfigError,
+        match=r"robot 2 \('r'\): cannot assemble: out of reach: the grasp target's height 3 m "
+        r"is 2\.\d+ m from the arm's first joint .* beyond the arm's reach of 1\.\d+ m",
+    ):
         assemble_robot(robot, target, 0.0, 2)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "tiago", "arm3", "reference"])
+def test_vertical_reach_bounds_the_grasp_height_in_every_configuration(name: str) -> None:
+    """Forward kinematics at 300 random configurations (inside the limits, ±π where there are
+    none; platform anywhere, any heading): the grasp frame is never further above or below the
+    first joint than :func:`vertical_reach` says, and random configurations alone come within
+    a factor 2 of it (the bound is not so loose that it never refuses anything)."""
+    if name == "reference":
+        robot = li_ge_wang_2008("reference")
+    else:
+        robot = _on_platform(
+            arm_from_urdf(*CHAINS[name]).arm, Transform.from_translation([0.2, 0, 0.4])
+        )
+    height, reach = vertical_reach(robot)
+    lower, upper = robot.position_limits()
+    lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
+    rng = np.random.default_rng(17)
+    worst = 0.0
+    for _ in range(300):
+        q = np.concatenate(
+            [rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi, 1), rng.uniform(lo, hi)]
+        )
+        gap = abs(float(chain_poses(robot, q).p_W[-1][2]) - height)
+        assert gap <= reach + 1e-12
+        worst = max(worst, gap)
+    assert np.isfinite(reach) and worst > 0.5 * reach
 
 
 # --------------------------------------------------------------------------- built-ins

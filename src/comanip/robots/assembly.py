@@ -46,7 +46,14 @@ from comanip.robots.description import JointType, MobileManipulator
 from comanip.robots.kinematics import chain_poses, task_jacobian
 from comanip.spatial import wrap_angle, yaw_of
 
-__all__ = ["AssemblyMethod", "assemble", "assemble_robot", "default_posture", "pose_residual"]
+__all__ = [
+    "AssemblyMethod",
+    "assemble",
+    "assemble_robot",
+    "default_posture",
+    "pose_residual",
+    "vertical_reach",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -347,6 +354,44 @@ def _smallest_singular_value(robot: MobileManipulator, q: FloatArray, k: int) ->
     return float(sv[k - 1])
 
 
+def vertical_reach(robot: MobileManipulator) -> tuple[float, float]:
+    """(height of the first joint's origin above the ground, the arm's reach from it).
+
+    The grasp frame's origin lies within ``reach`` of the first joint's origin, whatever the
+    configuration: the sum of the lengths of the fixed offsets after the first joint (each
+    joint's origin and the tip), plus the largest travel of every prismatic joint (inf without
+    limits). The first joint's origin is fixed on the platform (its offset is applied before its
+    motion); the platform rolls on the ground and turns about the vertical, so that origin's
+    height is the same in every configuration: a grasp target more than ``reach`` above or
+    below it is out of reach (a necessary condition only: the search decides the rest).
+    """
+    joints = robot.arm.joints
+    first = robot.mount.p + robot.mount.R @ joints[0].origin.p
+    reach = float(np.linalg.norm(robot.arm.tip.p))
+    reach += sum(float(np.linalg.norm(j.origin.p)) for j in joints[1:])
+    for j in joints:
+        if j.prismatic:
+            lo = -np.inf if j.lower is None else j.lower
+            hi = np.inf if j.upper is None else j.upper
+            reach += max(abs(lo), abs(hi)) * float(np.linalg.norm(j.axis))
+    return float(first[2]), reach
+
+
+def _refuse_beyond_vertical_reach(robot: MobileManipulator, target: FloatArray, label: str) -> None:
+    """Raise before the search when the grasp target's height is beyond :func:`vertical_reach`
+    (the search would otherwise run every restart to its iteration limit first)."""
+    height, reach = vertical_reach(robot)
+    gap = abs(float(target[2]) - height)
+    # 1e-9 m of slack: a target exactly at full stretch is the search's (and singular) to judge
+    if gap > reach + 1e-9:
+        raise ConfigError(
+            f"{label}: cannot assemble: out of reach: the grasp target's height "
+            f"{float(target[2]):.6g} m is {gap:.6g} m from the arm's first joint (at "
+            f"{height:.6g} m), beyond the arm's reach of {reach:.6g} m (its link offsets"
+            f"{' and prismatic travel' if any(j.prismatic for j in robot.arm.joints) else ''})"
+        )
+
+
 def assemble_robot(
     robot: MobileManipulator,
     grasp_pose: ArrayLike,
@@ -426,6 +471,7 @@ def assemble_robot(
         q = _closed_form(geometry, target, heading, label)
         residual = float(np.max(np.abs(pose_residual(robot, q, target))))
     else:
+        _refuse_beyond_vertical_reach(robot, target, label)
         n = robot.n_joints
         limited = _has_limits(robot)
         if q_arm0 is None:
