@@ -25,6 +25,7 @@ from comanip.payload import (
     grasp_velocity_drift,
     internal_part,
     internal_wrench_basis,
+    internal_wrenches,
     load_distribution,
     object_rotation,
 )
@@ -340,6 +341,46 @@ def test_internal_part(N: int, k: int) -> None:
         np.testing.assert_allclose(internal_part(payload, X, B @ z), B @ z, atol=1e-12)
     with pytest.raises(DimensionError, match=rf"f must have shape \({k * N},\)"):
         internal_part(payload, X, np.zeros(k * N + 1))
+
+
+@pytest.mark.parametrize(("N", "k"), CASES)
+def test_batched_internal_wrenches_equal_the_per_sample_internal_part(N: int, k: int) -> None:
+    """internal_wrenches (the closed-form Schur solve over many samples at once) equals the
+    readable internal_part (W and the pseudo-inverse W⁺ built and applied per sample) over the
+    attached grasps of each sample, to 1e-12; open grasps get zero rows, a sample with nothing
+    attached is all zero, a sample with a non-finite pose or wrench is NaN."""
+    rng = np.random.default_rng(41 + 10 * N + k)
+    payload = random_payload(rng, N, k)
+    m = 40
+    X = np.array([random_pose(rng, k) for _ in range(m)])
+    f = rng.normal(scale=10.0, size=(m, N, k))
+    attached = (rng.uniform(size=(m, N)) < 0.6).astype(float)
+    attached[0] = 0.0  # nothing held
+    attached[1] = 1.0  # everything held
+    X[2, 0] = np.nan  # failure samples
+    f[3, N - 1, k - 1] = np.inf
+    for mask in (None, attached):
+        out = internal_wrenches(payload, X, f, mask)
+        assert out.shape == f.shape
+        assert np.all(np.isnan(out[2])) and np.all(np.isnan(out[3]))
+        for j in range(m):
+            if j in (2, 3):
+                continue
+            held = np.ones(N, dtype=bool) if mask is None else mask[j] != 0.0
+            assert np.all(out[j][~held] == 0.0)
+            if not held.any():
+                continue
+            sub = payload.with_grasps(
+                tuple(g for g, h in zip(payload.grasps, held, strict=True) if h)
+            )
+            ref = internal_part(sub, X[j], f[j][held].ravel()).reshape(-1, k)
+            np.testing.assert_allclose(out[j][held], ref, rtol=0.0, atol=1e-12)
+    # every sample finite: the same as computing the finite ones alone
+    good = np.arange(4, m)
+    np.testing.assert_array_equal(
+        internal_wrenches(payload, X[good], f[good], attached[good]),
+        internal_wrenches(payload, X, f, attached)[good],
+    )
 
 
 def test_symmetric_two_grasp_payload_equal_sharing_does_not_squeeze() -> None:

@@ -334,6 +334,13 @@ def internal_wrenches(
     the definition the metrics and figures use, docs/own_simulator.md) of every sample's grasp
     wrenches at once (the batched form of :func:`internal_part`).
 
+    ``W⁺ W f = Wᵀ λ`` with ``(W Wᵀ) λ = W f``. The Gram matrix ``G = W Wᵀ = Σ_i W_i W_iᵀ`` has
+    the block form ``[[a I, B], [Bᵀ, D]]`` with ``a`` the number of attached grasps, so ``λ``
+    comes from the Schur complement of the ``a I`` block in closed form (a scalar for the 4-DoF
+    task, a 3×3 solve by its adjugate for the 6-DoF one), per sample, vectorised over the
+    samples: no batched LAPACK solve. The Schur complement is ``a I`` plus a sum of squared
+    lever-arm deviations, so its eigenvalues are ``>= a``: the division is always well posed.
+
     Parameters
     ----------
     X_o : ndarray, shape (n, p)
@@ -351,71 +358,142 @@ def internal_wrenches(
     ndarray, shape (n, N, k)
         NaN where the pose or the wrenches are not finite.
     """
-    n, N, _ = f.shape
-    out = np.full_like(f, np.nan)
-    ok = np.all(np.isfinite(X_o), axis=1) & np.all(np.isfinite(f.reshape(n, -1)), axis=1)
-    if not ok.any():
-        return out
-    if payload.task_dim == 6:
-        out[ok] = _internal_wrenches_6d(payload, X_o[ok], f[ok], attached, ok)
-        return out
-    # W_i = [[I3, 0], [(-r_y, r_x, 0), 1]] with r_i = Rz(β) p_i (comanip.payload.grasp_map),
-    # stacked for every sample; W⁺ = Wᵀ (W Wᵀ)⁻¹ is the Moore-Penrose (equal-sharing) inverse.
-    X = X_o[ok]
-    P = np.array([g.position for g in payload.grasps])
-    c, s = np.cos(X[:, 3]), np.sin(X[:, 3])
-    rx = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1]
-    ry = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1]
-    m = X.shape[0]
-    W = np.zeros((m, 4, N, 4))
-    W[:, 0, :, 0] = W[:, 1, :, 1] = W[:, 2, :, 2] = W[:, 3, :, 3] = 1.0
-    W[:, 3, :, 0] = -ry
-    W[:, 3, :, 1] = rx
-    fv = f[ok]
+    n = f.shape[0]
+    # (whole-array checks first: a row-wise all() over rows of 4 costs as much as the rest)
+    if np.isfinite(X_o).all() and np.isfinite(f).all():
+        ok = None
+        X, fv = X_o, f
+    else:
+        ok = np.isfinite(X_o).all(axis=1) & np.isfinite(f.reshape(n, -1)).all(axis=1)
+        if not ok.any():
+            return np.full_like(f, np.nan)
+        X, fv = X_o[ok], f[ok]
+    mask: NDArray[np.bool_] | None = None
     if attached is not None:
-        # Open grasps: zero blocks of W (and of f), so W Wᵀ sums over the attached ones only.
-        mask = (np.asarray(attached, dtype=float)[ok] != 0.0).astype(float)
-        W = W * mask[:, None, :, None]
-        fv = fv * mask[:, :, None]
-    W = W.reshape(m, 4, 4 * N)
-    fv = fv.reshape(m, 4 * N)
-    F_o = np.einsum("mij,mj->mi", W, fv)
-    G = W @ np.swapaxes(W, 1, 2)
-    none = ~np.any(G != 0.0, axis=(1, 2))  # no grasp attached: nothing is internal
-    G[none] = np.eye(4)
-    lam = np.linalg.solve(G, F_o[..., None])[..., 0]
-    out[ok] = (fv - np.einsum("mji,mj->mi", W, lam)).reshape(m, N, 4)
+        held = np.asarray(attached) != 0.0
+        mask = held if ok is None else held[ok]
+        if mask.all():
+            mask = None  # every grasp attached: the same as no mask, without its products
+    P = np.array([g.position for g in payload.grasps])
+    # grasp-major, sample-minor (k, N, m) layout: the sums over the grasps add whole rows
+    fT = np.ascontiguousarray(np.transpose(fv, (2, 1, 0)))
+    mT = None if mask is None else np.ascontiguousarray(mask.T)
+    if payload.task_dim == 6:
+        inner = _internal_wrenches_6d(X, fT, P, mT)
+    else:
+        inner = _internal_wrenches_4d(X, fT, P, mT)
+    inner = np.ascontiguousarray(np.transpose(inner, (2, 1, 0)))
+    if ok is None:
+        return inner
+    out = np.full_like(f, np.nan)
+    out[ok] = inner
     return out
 
 
-def _internal_wrenches_6d(
-    payload: Payload,
-    X: FloatArray,
-    fv: FloatArray,
-    attached: FloatArray | None,
-    ok: NDArray[np.bool_],
+def _internal_wrenches_4d(
+    X: FloatArray, f: FloatArray, P: FloatArray, mask: NDArray[np.bool_] | None
 ) -> FloatArray:
-    """:func:`internal_wrenches` for the 6-DoF task on the finite samples (poses X (m, 12),
-    wrenches fv (m, N, 6)): ``W_i = [[I, 0], [S(r_i), I]]`` with ``r_i = R_WO p_i`` per sample,
-    open grasps masked out as in the 4-DoF path."""
-    m, N, _ = fv.shape
-    R = X[:, 3:].reshape(m, 3, 3)
-    P = np.array([g.position for g in payload.grasps])
-    r = np.einsum("mij,nj->mni", R, P)  # (m, N, 3) world-aligned lever arms
-    W4 = np.zeros((m, 6, N, 6))
-    eye3 = np.eye(3)
-    W4[:, :3, :, :3] = eye3[None, :, None, :]
-    W4[:, 3:, :, 3:] = eye3[None, :, None, :]
-    W4[:, 3:, :, :3] = np.swapaxes(skew(r), 1, 2)
-    if attached is not None:
-        mask = (np.asarray(attached, dtype=float)[ok] != 0.0).astype(float)
-        W4 = W4 * mask[:, None, :, None]
-        fv = fv * mask[:, :, None]
-    W = W4.reshape(m, 6, 6 * N)
-    f_flat = fv.reshape(m, 6 * N)
-    F_o = np.einsum("mij,mj->mi", W, f_flat)
-    G = W @ np.swapaxes(W, 1, 2)
-    none = ~np.any(G != 0.0, axis=(1, 2))  # no grasp attached: nothing is internal
-    G[none] = np.eye(6)
-    lam = np.linalg.solve(G, F_o[..., None])[..., 0]
-    return np.asarray((f_flat - np.einsum("mji,mj->mi", W, lam)).reshape(m, N, 6))
+    """:func:`internal_wrenches` for the 4-DoF task on finite samples: poses X (m, 4),
+    wrenches f (4, N, m), grasp points P (N, 3) in O, attached mask (N, m) or None for all;
+    returns (4, N, m).
+
+    ``W_i = [[I3, 0], [u_iᵀ, 1]]`` with ``u_i = (-r_y, r_x, 0)``, ``r_i = Rz(β) p_i``
+    (:func:`grasp_map`), so ``G = [[a I3, s], [sᵀ, d]]`` with ``s = Σ u_i``,
+    ``d = a + Σ |u_i|²``; ``σ = d - |s|²/a``, ``λ_4 = (F_4 - s·F_{1:3}/a)/σ``,
+    ``λ_{1:3} = (F_{1:3} - s λ_4)/a`` and grasp i's internal wrench is
+    ``f_i - (λ_{1:3} + u_i λ_4, λ_4)``."""
+    c, sn = np.cos(X[:, 3]), np.sin(X[:, 3])
+    ux = -(P[:, 0:1] * sn + P[:, 1:2] * c)  # -r_y, (N, m)
+    uy = P[:, 0:1] * c - P[:, 1:2] * sn  # r_x
+    fx, fy, fz, mz = f[0], f[1], f[2], f[3]
+    if mask is None:
+        a = np.full(X.shape[0], float(f.shape[1]))
+    else:
+        # Open grasps: zero columns of W (and zero wrenches), so G and W f sum over the
+        # attached ones only.
+        m = mask.astype(float)
+        ux, uy = ux * m, uy * m
+        fx, fy, fz, mz = fx * m, fy * m, fz * m, mz * m
+        a = m.sum(axis=0)
+    sx, sy = ux.sum(axis=0), uy.sum(axis=0)
+    Fx, Fy, Fz = fx.sum(axis=0), fy.sum(axis=0), fz.sum(axis=0)
+    F4 = (ux * fx + uy * fy + mz).sum(axis=0)
+    d = a + (ux * ux + uy * uy).sum(axis=0)
+    none = a == 0.0  # no grasp attached: W f = 0, nothing is internal (λ = 0)
+    a_ = np.where(none, 1.0, a)
+    sigma = np.where(none, 1.0, d - (sx * sx + sy * sy) / a_)
+    lam4 = (F4 - (sx * Fx + sy * Fy) / a_) / sigma
+    lx, ly, lz = (Fx - sx * lam4) / a_, (Fy - sy * lam4) / a_, Fz / a_
+    out = np.empty_like(f)
+    out[0] = fx - (lx + ux * lam4)
+    out[1] = fy - (ly + uy * lam4)
+    out[2] = fz - lz
+    out[3] = mz - lam4
+    if mask is not None:
+        out *= mask  # open grasps: zero rows
+    return out
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a × b along the first axis (3, ...)."""
+    return np.stack(
+        (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    )
+
+
+def _internal_wrenches_6d(
+    X: FloatArray, f: FloatArray, P: FloatArray, mask: NDArray[np.bool_] | None
+) -> FloatArray:
+    """:func:`internal_wrenches` for the 6-DoF task on finite samples: poses X (m, 12),
+    wrenches f (6, N, m), grasp points P (N, 3) in O, attached mask (N, m) or None; returns
+    (6, N, m).
+
+    ``W_i = [[I, 0], [S(r_i), I]]``, ``r_i = R_WO p_i``, so with ``c = Σ r_i`` (attached)
+    ``G = [[a I, -S(c)], [S(c), D]]``, ``D = a I + Σ (|r_i|² I - r_i r_iᵀ)``. Eliminating
+    ``λ_l = (F_l + c × λ_a)/a``: ``(D + S(c)²/a) λ_a = F_a - c × F_l / a`` (3×3, symmetric,
+    eigenvalues ``>= a``), solved by its adjugate; grasp i's internal wrench is
+    ``f_i - (λ_l - r_i × λ_a, λ_a)``."""
+    R = X[:, 3:].reshape(-1, 3, 3)
+    r = np.einsum("mij,nj->inm", R, P)  # (3, N, m) world-aligned lever arms
+    fl, fa = f[:3], f[3:]
+    if mask is None:
+        a = np.full(X.shape[0], float(f.shape[1]))
+    else:
+        mk = mask.astype(float)
+        r, fl, fa = r * mk, fl * mk, fa * mk
+        a = mk.sum(axis=0)
+    none = a == 0.0  # no grasp attached: nothing is internal
+    a_ = np.where(none, 1.0, a)
+    c = r.sum(axis=1)  # (3, m)
+    F_l = fl.sum(axis=1)
+    F_a = (_cross(r, fl) + fa).sum(axis=1)
+
+    # Σ = (a + Σ|r_i|² - |c|²/a) I - Σ r_i r_iᵀ + c cᵀ/a, entries by name
+    def entry(i: int, j: int) -> FloatArray:
+        return np.asarray(c[i] * c[j] / a_ - (r[i] * r[j]).sum(axis=0))
+
+    diag = a_ + (r * r).sum(axis=(0, 1)) - (c * c).sum(axis=0) / a_
+    xx, yy, zz = entry(0, 0) + diag, entry(1, 1) + diag, entry(2, 2) + diag
+    xy, xz, yz = entry(0, 1), entry(0, 2), entry(1, 2)
+    b0, b1, b2 = F_a - _cross(c, F_l) / a_
+    # the adjugate of the symmetric Σ (its cofactors), det = row 0 · cofactors of row 0
+    A00, A11, A22 = yy * zz - yz * yz, xx * zz - xz * xz, xx * yy - xy * xy
+    A01, A02, A12 = xz * yz - xy * zz, xy * yz - xz * yy, xy * xz - xx * yz
+    det = xx * A00 + xy * A01 + xz * A02
+    lam_a = (
+        np.stack(
+            (
+                A00 * b0 + A01 * b1 + A02 * b2,
+                A01 * b0 + A11 * b1 + A12 * b2,
+                A02 * b0 + A12 * b1 + A22 * b2,
+            )
+        )
+        / det
+    )  # (3, m)
+    lam_l = (F_l + _cross(c, lam_a)) / a_
+    out = np.empty_like(f)
+    out[:3] = fl - (lam_l[:, None, :] - _cross(r, lam_a[:, None, :]))
+    out[3:] = fa - lam_a[:, None, :]
+    if mask is not None:
+        out *= mask  # open grasps: zero rows
+    return out
