@@ -355,3 +355,37 @@ def test_power_flows_are_recorded_on_request() -> None:
         "power_flows_0"
         not in run_scenario(_built("scenario.duration=0.005"), progress=False).extras
     )
+
+
+def test_run_grid_is_the_plant_clock_and_the_trajectorys_own_evaluation() -> None:
+    """The whole run's desired-motion grid (comanip.fused_loop.run_grid, kept per trajectory
+    value for every run of a study): its instants are the plant's clock (t0 plus h per plant
+    step, added one at a time as the plant does), its values the trajectory's own
+    per-instant evaluate bit for bit, a second run on an equal trajectory gets the same arrays,
+    and a shorter run a prefix of them."""
+    import dataclasses
+
+    from comanip.fused_loop import run_grid
+
+    traj = _built().trajectory
+    h, sub, n = 0.5e-3, 2, 400
+    grid = run_grid(traj, 0.25, h, sub, n)
+    assert grid is not None
+    t = 0.25
+    clock = []
+    for _ in range(n):
+        clock.append(t)
+        for _ in range(sub):
+            t = t + h
+    np.testing.assert_array_equal(grid[0][:n], clock)
+    for j in range(0, n, 37):
+        X, V, A = traj.evaluate(float(grid[0][j]))
+        np.testing.assert_array_equal(grid[1][j], X)
+        np.testing.assert_array_equal(grid[2][j], V)
+        np.testing.assert_array_equal(grid[3][j], A)
+    equal = dataclasses.replace(traj)  # another object, the same value
+    assert equal is not traj
+    again = run_grid(equal, 0.25, h, sub, n // 2)
+    assert again is not None and all(a is b for a, b in zip(again, grid, strict=True))
+    other = run_grid(traj, 0.0, h, sub, 10)  # another clock: another grid
+    assert other is not None and other[0][0] == 0.0 and other[0] is not grid[0]

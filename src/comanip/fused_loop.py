@@ -642,6 +642,61 @@ def desired_grid(trajectory: Trajectory, t: FloatArray) -> tuple[FloatArray, ...
     return tuple(np.array([v[c] for v in values], dtype=float) for c in range(3))
 
 
+_RUN_GRIDS: dict[tuple[Any, ...], tuple[FloatArray, ...]] = {}
+"""Desired-motion grids of whole runs by (trajectory value, start time, plant step, substeps):
+every run of a study on the same trajectory shares one (:func:`run_grid`)."""
+
+RUN_GRID_MAX_STEPS = 200_000
+"""Longest run whose desired-motion grid is computed for the whole run at once and kept
+(13 numbers a step: 21 MB at this length); longer runs evaluate it segment by segment."""
+
+_RUN_GRIDS_KEPT = 4
+
+
+def run_grid(
+    trajectory: Trajectory, t0: float, h: float, substeps: int, n_steps: int
+) -> tuple[FloatArray, ...] | None:
+    """The control instants of a run from ``t0`` and the desired motion there: (t, X_d, V_d,
+    A_d) for control steps ``0 .. n_steps - 1`` (at least), or None when not kept (a
+    trajectory other than :class:`QuinticSinusoid`, or a run longer than
+    :data:`RUN_GRID_MAX_STEPS`).
+
+    The instants are the plant's clock, ``t0`` plus ``h`` per plant step in order (what a
+    segment's ``np.add.accumulate`` from its start time gives, to the last bit, when that start
+    time is this clock's), and the desired motion is :func:`desired_grid`'s, element by
+    element the same. Kept per value of the trajectory (it is frozen, its arrays read-only) and
+    of the clock, for the process (the last :data:`_RUN_GRIDS_KEPT`): a longer run extends a
+    shorter one's grid. The arrays are shared: read them, never write them.
+    """
+    if type(trajectory) is not QuinticSinusoid or n_steps > RUN_GRID_MAX_STEPS:
+        return None
+    tr = trajectory
+    key = (
+        tr.start.tobytes(),
+        tr.end.tobytes(),
+        float(tr.duration),
+        float(tr.amplitude),
+        int(tr.axis),
+        float(tr.cycles),
+        float(t0),
+        float(h),
+        int(substeps),
+    )
+    grid = _RUN_GRIDS.get(key)
+    if grid is None or grid[0].shape[0] < n_steps:
+        inc = np.full(n_steps * substeps + 1, h)
+        inc[0] = t0
+        t = np.add.accumulate(inc)[: n_steps * substeps : substeps].copy()
+        grid = (t, *desired_grid(trajectory, t))
+        _RUN_GRIDS.pop(key, None)
+        while len(_RUN_GRIDS) >= _RUN_GRIDS_KEPT:
+            _RUN_GRIDS.pop(next(iter(_RUN_GRIDS)))
+    else:
+        _RUN_GRIDS.pop(key)  # most recently used last
+    _RUN_GRIDS[key] = grid
+    return grid
+
+
 class FusedLoop:
     """The fused loop of one run: the constant arrays of both kernels and the segment runner.
 
@@ -694,6 +749,14 @@ class FusedLoop:
         self.steps_per_segment = 256
         self.target_wall = 0.1  # s per segment: the Python-visible instants that often
         self._out: tuple[FloatArray, ...] | None = None
+        # the record's own storage, lent to the recorder (lend_storage): the kernel writes its
+        # rows in place, nothing is copied
+        self._lent: tuple[FloatArray, ...] | None = None
+        self._lent_names: list[str] = []
+        # the run's desired-motion grid (run_grid) and the step of its first instant
+        self._grid: tuple[FloatArray, ...] | None = None
+        self._grid_k = 0
+        self._grid_tried = False
         self._faults(sensors, actuators)
 
     def _faults(self, sensors: Any, actuators: Any) -> None:
@@ -925,17 +988,29 @@ class FusedLoop:
         st = self.settings
         n = max(1, min(self.steps_per_segment, k_stop - k0))
         h = st.control_period / st.substeps
-        # The plant's clock: t + h per plant step, in order (np.add.accumulate is sequential).
-        inc = np.full(n * st.substeps + 1, h)
-        inc[0] = state.t
-        t_all = np.add.accumulate(inc)
-        t_grid = t_all[: n * st.substeps : st.substeps].copy()
-        X_d, V_d, A_d = desired_grid(self.trajectory, t_grid)
+        if not self._grid_tried:
+            self._grid_tried = True
+            self._grid = run_grid(self.trajectory, state.t, h, st.substeps, st.n_steps - k0)
+            self._grid_k = k0
+        grid, j0 = self._grid, k0 - self._grid_k
+        if grid is not None and j0 + n <= grid[0].shape[0] and grid[0][j0] == state.t:
+            # the run's grid from this step on: this segment's clock to the last bit
+            t_grid, X_d, V_d, A_d = (a[j0 : j0 + n] for a in grid)
+        else:
+            # The plant's clock: t + h per plant step, in order (np.add.accumulate is
+            # sequential).
+            inc = np.full(n * st.substeps + 1, h)
+            inc[0] = state.t
+            t_all = np.add.accumulate(inc)
+            t_grid = t_all[: n * st.substeps : st.substeps].copy()
+            X_d, V_d, A_d = desired_grid(self.trajectory, t_grid)
         every = st.record_every
         row0 = -(-k0 // every)
         rows = max(0, (k0 + n - 1) // every - row0 + 1)
         N = self.N
-        out = self._outputs(rows)
+        # with lent storage the record itself from row0 on, else the segment's buffers
+        lent = self._lent
+        out = self._outputs(rows) if lent is None else tuple(a[row0:] for a in lent)
         out_t, out_y, out_res, out_tau, out_cmd, out_theta, out_vor, out_fd, out_s, out_F = out
         y = self.plant._pack(state)
         frames = self.ctl["frames"]
@@ -1017,6 +1092,57 @@ class FusedLoop:
             )
         return self._out
 
+    def _columns(self, out: tuple[FloatArray, ...]) -> list[tuple[str, FloatArray]]:
+        """The recorded series as views of the kernel's packed output arrays ``out``."""
+        out_t, out_y, out_res, out_tau, out_cmd, out_theta, out_vor, out_fd, out_s, out_F = out
+        pz = self.size - 2 * pk.K
+        cols = [
+            ("t", out_t),
+            ("X_o", out_y[:, pz : pz + pk.K]),
+            ("V_o", out_y[:, pz + pk.K :]),
+        ]
+        for i in range(self.N):
+            o, q_n, d_n = int(self.plant_off[i]), int(self.nq[i]), int(self.nd[i])
+            cols.append((f"q_{i}", out_y[:, o : o + q_n]))
+            cols.append((f"zeta_{i}", out_y[:, o + q_n : o + q_n + d_n]))
+        cols.append(("grasp_residual", out_res))
+        ds = self.dof_start
+        for i in range(self.N):
+            cols.append((f"tau_{i}", out_tau[:, ds[i] : ds[i + 1]]))
+            cols.append((f"tau_command_{i}", out_cmd[:, ds[i] : ds[i + 1]]))
+        rows = self.ctl["theta_rows"]
+        cols.append(("theta_hat_object", out_theta[:, 0]))
+        for i in range(self.N):
+            cols.append((f"theta_hat_bodies_{i}", out_theta[:, rows[i] : rows[i + 1]]))
+        cols += [("V_o_r", out_vor), ("f_d", out_fd), ("s", out_s), ("grasp_wrenches", out_F)]
+        return cols
+
+    def lend_storage(self, rec: Any) -> None:
+        """Make the kernel's output arrays the record: arrays of ``rec.chunk_rows`` rows (the
+        whole record, which must fit one chunk of the recorder) whose column blocks the
+        recorder keeps as its series (:meth:`comanip.recorder.Recorder.provide`). Every
+        segment then writes its rows in place and the result's series are views of them: no
+        copy of the recorded rows (allocated uninitialised, committed as written)."""
+        rows = int(rec.chunk_rows)
+        N, nz = self.N, len(self.limits)
+        theta = self.ctl["theta"]
+        self._lent = (
+            np.empty(rows),
+            np.empty((rows, self.size)),
+            np.empty((rows, N, pk.K)),
+            np.empty((rows, nz)),
+            np.empty((rows, nz)),
+            np.empty((rows, *theta.shape)),
+            np.empty((rows, pk.K)),
+            np.empty((rows, N, pk.K)),
+            np.empty((rows, N, pk.K)),
+            np.empty((rows, N, pk.K)),
+        )
+        columns = self._columns(self._lent)
+        self._lent_names = [name for name, _ in columns]
+        for name, storage in columns:
+            rec.provide(name, storage)
+
     def after_python_step(self, t: float) -> None:
         """A Python step ran at t: the next fused step carries on from the controller's state
         it left (the stages keep their own)."""
@@ -1033,39 +1159,24 @@ class FusedLoop:
         V_d: FloatArray,
         *cols: FloatArray,
     ) -> None:
-        """Rows of steps k0 .. k_end - 1 into the recorder, the Python loop's columns."""
-        out_t, out_y, out_res, out_tau, out_cmd, out_theta, out_vor, out_fd, out_s, out_F = cols
+        """Rows of steps k0 .. k_end - 1 into the recorder, the Python loop's columns (with
+        lent storage the kernel wrote them in place: the recorder is only told which)."""
         every = self.settings.record_every
         if k_end <= row0 * every:
             return
         n = (k_end - 1) // every - row0 + 1
-        j = np.arange(row0, row0 + n) * every - k0  # the rows' steps within the segment
-        pz = self.size - 2 * pk.K
-        put = rec.put_rows
-        put(row0, "t", out_t[:n])
-        put(row0, "X_d", X_d[j])
-        put(row0, "V_d", V_d[j])
-        put(row0, "X_o", out_y[:n, pz : pz + pk.K])
-        put(row0, "V_o", out_y[:n, pz + pk.K :])
-        for i in range(self.N):
-            o, q_n, d_n = int(self.plant_off[i]), int(self.nq[i]), int(self.nd[i])
-            put(row0, f"q_{i}", out_y[:n, o : o + q_n])
-            put(row0, f"zeta_{i}", out_y[:n, o + q_n : o + q_n + d_n])
-        put(row0, "grasp_residual", out_res[:n])
-        ds = self.dof_start
-        for i in range(self.N):
-            put(row0, f"tau_{i}", out_tau[:n, ds[i] : ds[i + 1]])
-            put(row0, f"tau_command_{i}", out_cmd[:n, ds[i] : ds[i + 1]])
-        rows = self.ctl["theta_rows"]
+        first = row0 * every - k0  # the first row's step within the segment
+        rec.put_rows(row0, "X_d", X_d[first : first + (n - 1) * every + 1 : every])
+        rec.put_rows(row0, "V_d", V_d[first : first + (n - 1) * every + 1 : every])
+        out_theta = cols[5]
         if self.kind == KIND_PD:
             out_theta[:n] = self.ctl["theta_used"]
-        put(row0, "theta_hat_object", out_theta[:n, 0])
-        for i in range(self.N):
-            put(row0, f"theta_hat_bodies_{i}", out_theta[:n, rows[i] : rows[i + 1]])
-        put(row0, "V_o_r", out_vor[:n])
-        put(row0, "f_d", out_fd[:n])
-        put(row0, "s", out_s[:n])
-        put(row0, "grasp_wrenches", out_F[:n])
+        if self._lent is not None:
+            for name in self._lent_names:
+                rec.wrote_rows(row0, name, n)
+        else:
+            for name, col in self._columns(cols):
+                rec.put_rows(row0, name, col[:n])
         rec.close_row(row0 + n - 1)
 
 

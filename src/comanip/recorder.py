@@ -5,6 +5,12 @@ reaches them, so that nothing proportional to the scenario's duration is reserve
 first step (a 600 s scenario starts like a 1 s one) and a run that stops early (divergence,
 singularity, Ctrl-C) holds exactly the prefix it recorded. Unfilled entries of a row (a name first
 seen at a later row, or the command columns of a failure sample) are NaN, never stale numbers.
+
+A writer that produces many rows at once in its own arrays (the compiled loop,
+:mod:`comanip.fused_loop`) can lend the recorder a series' storage (:meth:`Recorder.provide`:
+one chunk, e.g. a column block of the writer's packed output) and then only say which rows it
+wrote there (:meth:`Recorder.wrote_rows`): those rows are never copied, and the series taken
+from the recorder is a view of that storage.
 """
 
 from __future__ import annotations
@@ -57,6 +63,16 @@ class _Series:
         self.chunks[c][r] = value
         self.filled = max(self.filled, row + 1)
 
+    def wrote_rows(self, row: int, n: int, chunk_rows: int) -> None:
+        """Rows ``row .. row + n - 1`` were written into the (provided) chunk in place."""
+        self._reach(row, chunk_rows)
+        if (row + n - 1) // chunk_rows >= len(self.chunks):
+            raise ValueError(
+                f"rows up to {row + n - 1} written in place, beyond the series' storage "
+                f"({len(self.chunks) * chunk_rows} rows)"
+            )
+        self.filled = max(self.filled, row + n)
+
     def put_rows(self, row: int, values: FloatArray, chunk_rows: int) -> None:
         self._reach(row, chunk_rows)
         done = 0
@@ -98,30 +114,75 @@ class Recorder:
             raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
         self.chunk_rows = chunk_rows
         self._series: dict[str, _Series] = {}
+        self._provided: dict[str, FloatArray] = {}
         self.rows = 0
         """Number of complete rows (those :meth:`close_row` was called for)."""
 
     def __contains__(self, name: str) -> bool:
         return name in self._series
 
+    def provide(self, name: str, storage: FloatArray) -> None:
+        """Lend series ``name`` its storage: one chunk of shape ``(chunk_rows, *shape)``,
+        possibly a strided view into the caller's array (module docstring). The series still
+        comes into being at its first value (:meth:`put`, :meth:`put_rows`,
+        :meth:`wrote_rows`); from then on its rows live in ``storage``.
+
+        Raises
+        ------
+        ValueError
+            If ``storage`` does not hold ``chunk_rows`` rows, or ``name`` is already recorded.
+        """
+        if storage.dtype != np.float64 or storage.ndim < 1 or storage.shape[0] != self.chunk_rows:
+            raise ValueError(
+                f"storage of {name!r} must be float64 with {self.chunk_rows} rows, got "
+                f"{storage.dtype} {storage.shape}"
+            )
+        if name in self._series:
+            raise ValueError(f"series {name!r} is already recorded: too late to provide it")
+        self._provided[name] = storage
+
+    def _series_of(self, name: str, shape: tuple[int, ...]) -> _Series:
+        series = self._series.get(name)
+        if series is None:
+            series = _Series(shape)
+            storage = self._provided.pop(name, None)
+            if storage is not None:
+                if storage.shape[1:] != shape:
+                    raise ValueError(
+                        f"series {name!r} has shape {shape}, its storage {storage.shape[1:]}"
+                    )
+                series.chunks.append(storage)
+            self._series[name] = series
+        return series
+
     def put(self, row: int, name: str, value: Any) -> None:
         """Set sample ``row`` of series ``name`` (created, NaN-filled, at its first value)."""
         v = np.asarray(value, dtype=float)
-        series = self._series.get(name)
-        if series is None:
-            series = _Series(v.shape)
-            self._series[name] = series
-        series.put(row, v, self.chunk_rows)
+        self._series_of(name, v.shape).put(row, v, self.chunk_rows)
 
     def put_rows(self, row: int, name: str, values: Any) -> None:
         """Set samples ``row, row + 1, ...`` of series ``name`` from the rows of ``values``
         (a block of rows at once: the compiled loop's segments)."""
         v = np.asarray(values, dtype=float)
+        self._series_of(name, v.shape[1:]).put_rows(row, v, self.chunk_rows)
+
+    def wrote_rows(self, row: int, name: str, n: int) -> None:
+        """Samples ``row .. row + n - 1`` of series ``name`` were written in place into the
+        storage :meth:`provide` lent it (nothing is copied; rows skipped before ``row`` become
+        NaN as for :meth:`put`).
+
+        Raises
+        ------
+        ValueError
+            If ``name`` was given no storage, or the rows lie beyond it.
+        """
         series = self._series.get(name)
         if series is None:
-            series = _Series(v.shape[1:])
-            self._series[name] = series
-        series.put_rows(row, v, self.chunk_rows)
+            storage = self._provided.get(name)
+            if storage is None:
+                raise ValueError(f"series {name!r} has no provided storage to have written to")
+            series = self._series_of(name, storage.shape[1:])
+        series.wrote_rows(row, n, self.chunk_rows)
 
     def close_row(self, row: int) -> None:
         """Mark rows up to ``row`` as recorded."""

@@ -74,6 +74,7 @@ import contextlib
 import csv
 import dataclasses
 import errno
+import functools
 import io
 import json
 import math
@@ -294,22 +295,42 @@ def _finite_or_none(x: float) -> float | None:
 
 
 def _rms(x: FloatArray) -> float:
+    if x.size:
+        # A finite mean of x² means every x was finite (a NaN or an inf would propagate into
+        # it): then it is the answer, computed as below without the mask (x * x is a new
+        # contiguous array either way: the same sum, to the last bit).
+        mean = float(np.mean(x * x))
+        if math.isfinite(mean):
+            return math.sqrt(mean)
     finite = np.isfinite(x)
     if not finite.all():
         x = x[finite]
-    # x * x is a new contiguous array either way (the same values in the same order as after
-    # the mask's copy): the same sum, to the last bit.
     return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
 
 
 def _max_abs(x: FloatArray) -> float:
     # A maximum is exact whatever the order: masking only when something is not finite (the
-    # mask's copy is most of the cost on a long run) gives the same value.
+    # mask's copy is most of the cost on a long run) gives the same value; and a finite
+    # maximum means nothing was NaN or inf (either would be the maximum).
     a = np.abs(x)
+    if a.size:
+        peak = float(np.max(a))
+        if math.isfinite(peak):
+            return peak
     finite = np.isfinite(a)
     if not finite.all():
         a = a[finite]
     return float(np.max(a)) if a.size else math.nan
+
+
+def _column_max_abs(x: FloatArray) -> list[float | None]:
+    """:func:`_max_abs` of every column of a (n, m) series (None where not finite), at once
+    when every column's maximum is finite."""
+    if x.shape[0]:
+        peaks = np.max(np.abs(x), axis=0)
+        if np.isfinite(peaks).all():
+            return [float(v) for v in peaks]
+    return [_finite_or_none(_max_abs(x[:, j])) for j in range(x.shape[1])]
 
 
 def axis_metrics(t: FloatArray, e: FloatArray, last: float = 2.0) -> dict[str, float | None]:
@@ -358,9 +379,7 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     if result.task_dim == 6 and e.shape[1] >= 6:
         # The angle of R_dᵀ R_o: the norm of the rotation-vector error (rx, ry, rz above).
         error["orientation"] = axis_metrics(t, orientation_error(e), 2.0)
-    peak_tau = [
-        [_finite_or_none(_max_abs(tau[:, j])) for j in range(tau.shape[1])] for tau in result.tau
-    ]
+    peak_tau = [_column_max_abs(tau) for tau in result.tau]
     n = result.n_samples
     f_int = np.linalg.norm(result.internal_wrenches.reshape(n, -1), axis=1)
     f_all = np.linalg.norm(result.grasp_wrenches.reshape(n, -1), axis=1)
@@ -717,10 +736,17 @@ def _layout(header: tuple[str, ...], body: Sequence[tuple[str, ...]]) -> str:
 
 # --------------------------------------------------------------------------- files
 def versions() -> dict[str, str]:
-    """Versions of comanip, numpy, Pinocchio and Python (for meta.json).
+    """Versions of comanip, numpy, Pinocchio and Python (for meta.json), a fresh dict each call.
 
     Pinocchio's is its installed distribution's (``pin``), read without importing it: a run on
-    the compiled backend never loads Pinocchio."""
+    the compiled backend never loads Pinocchio. Read once per process (the installed packages
+    do not change under a running process; reading a distribution's metadata parses its
+    METADATA file, about 1 ms, which every run of a study would pay)."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:
     from importlib import metadata
 
     import comanip

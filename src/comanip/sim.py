@@ -561,6 +561,9 @@ def simulate(
                 loop_reason = built
             else:
                 fast, loop_reason = built, ""
+                if rec.chunk_rows >= row_of.last_row + 2:
+                    # the whole record fits one chunk: the kernel writes it in place
+                    fast.lend_storage(rec)
         python_next = False  # the fused loop handed a step over: Python runs it
         k = 0
         while k <= n_steps:
