@@ -2,6 +2,7 @@
 
     python bench/bench_study.py [STUDY] [--limit N] [--duration S] [--workers 0,2] [--keep DIR]
                                 [--phases N] [--compare-to DIR]
+                                [--baseline-src DIR [--rounds 2]]
 
 Each backend runs the same runs into a fresh output folder (nothing from a cache); the tables
 are compared without their wall-time column (they must be identical). Default study:
@@ -17,15 +18,22 @@ table with ``DIR/runs.parquet`` (e.g. the same command on another branch, ``--ke
 identical or not, and which columns differ.
 
 The script runs on older comanip versions too (without the build cache: its phase is then
-timed without it), so that the same command times both sides of a change.
+timed without it), so that the same command times both sides of a change. ``--baseline-src DIR``
+does that in one run: child processes alternate between DIR (e.g. ``/work/main/src``) and this
+tree on PYTHONPATH (``--rounds`` each, the baseline once more at the end), each running this
+command; the minima over each tree's children (CPU ms per run of this process, runs/s, the
+phases' total) and their ratios are printed beside the load average.
 """
 
 from __future__ import annotations
 
 import argparse
 import inspect
+import json
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -37,8 +45,9 @@ from comanip.study.table import TIMING_COLUMNS, read_parquet
 HERE = Path(__file__).parent
 
 
-def phases(study: str, sets: list[str], n: int) -> None:
-    """CPU ms per run of each phase of ``n`` serial runs (after one warm-up run)."""
+def phases(study: str, sets: list[str], n: int) -> dict[str, float]:
+    """CPU ms per run of each phase of ``n`` serial runs (after one warm-up run); returns
+    them (and their ``total``)."""
     from comanip.scenario import build, parse_scenario
     from comanip.scenario.run import run_scenario
     from comanip.study import execute as ex
@@ -88,6 +97,41 @@ def phases(study: str, sets: list[str], n: int) -> None:
     for name, s in spent.items():
         print(f"  {name:<55} {1e3 * s / len(runs):7.2f}")
     print(f"  {'total per run':<55} {1e3 * total / len(runs):7.2f}")
+    out = {name: 1e3 * s / len(runs) for name, s in spent.items()}
+    out["total"] = 1e3 * total / len(runs)
+    return out
+
+
+def children(args: list[str], baseline: str, rounds: int) -> None:
+    """This command (``args``, without --baseline-src/--rounds) in children alternating the
+    baseline tree and this one; the minima of each and their ratios."""
+    here = str(HERE.parent / "src")
+    got: dict[str, list[dict[str, Any]]] = {"baseline": [], "this tree": []}
+    order = [("baseline", baseline), ("this tree", here)] * rounds + [("baseline", baseline)]
+    for label, src in order:
+        proc = subprocess.run(
+            [sys.executable, __file__, *args, "--json"],
+            env=dict(os.environ, PYTHONPATH=src),
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        lines = proc.stdout.strip().splitlines()
+        print(f"--- {label} ({src}):")
+        print("\n".join("  " + line for line in lines[:-1]))
+        got[label].append(json.loads(lines[-1]))
+    best: dict[str, dict[str, float]] = {}
+    for label, ms in got.items():
+        b: dict[str, float] = {}
+        for key in ms[0]:
+            values = [m[key] for m in ms if key in m]
+            b[key] = max(values) if key.startswith("runs_per_s") else min(values)
+        best[label] = b
+    print(f"minima over the children (load average now {os.getloadavg()[0]:.2f}):")
+    for key in best["baseline"]:
+        old, new = best["baseline"][key], best["this tree"].get(key, float("nan"))
+        ratio = old / new if not key.startswith("runs_per_s") else new / old
+        print(f"  {key:<45} baseline {old:9.2f}  this tree {new:9.2f}  ({ratio:.2f}x better)")
 
 
 def metrics_time() -> None:
@@ -117,7 +161,24 @@ def main() -> None:
     ap.add_argument("--phases", type=int, default=0, help="time the phases of N serial runs")
     ap.add_argument("--compare-to", default=None, help="a study folder to compare the table to")
     ap.add_argument("--metrics", action="store_true", help="time the metrics of a 12 s run")
+    ap.add_argument("--baseline-src", default=None, help="another tree's src/ beside this one")
+    ap.add_argument("--rounds", type=int, default=2, help="children per tree (baseline: +1)")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.baseline_src:
+        argv = sys.argv[1:]
+        rest = []
+        skip = False
+        for arg in argv:
+            if skip:
+                skip = False
+            elif arg in ("--baseline-src", "--rounds"):
+                skip = True
+            elif not arg.startswith(("--baseline-src=", "--rounds=")):
+                rest.append(arg)
+        children(rest, a.baseline_src, a.rounds)
+        return
+    figures: dict[str, float] = {}
     if a.metrics:
         metrics_time()
     sets = [f"scenario.duration={a.duration!r}"] if a.duration is not None else []
@@ -144,6 +205,8 @@ def main() -> None:
             f" = {1e3 * cpu / st.n_executed:.1f} ms/run; statuses {report.statuses}; "
             f"load average now {os.getloadavg()[0]:.2f})"
         )
+        figures[f"runs_per_s (workers {w})"] = st.n_executed / st.wall_time_s
+        figures[f"CPU ms per run of this process (workers {w})"] = 1e3 * cpu / st.n_executed
         table = read_parquet(out / "runs.parquet")
         tables[w] = table.drop_columns([c for c in TIMING_COLUMNS if c in table.column_names])
         if a.keep:
@@ -167,7 +230,10 @@ def main() -> None:
             + (f" (columns that differ: {differ})" if differ else "")
         )
     if a.phases:
-        phases(a.study, sets, a.phases)
+        spent = phases(a.study, sets, a.phases)
+        figures.update({f"phase: {name}"[:45]: ms for name, ms in spent.items()})
+    if a.json:
+        print(json.dumps(figures))
 
 
 if __name__ == "__main__":

@@ -30,9 +30,12 @@ Anything unusual at step k -- a guard that would trip, a controller status other
 plant step that fails or leaves a non-finite object state -- is not handled here: the kernel
 puts everything back as it was at the start of step k (plant state, θ̂, internal feedback) and
 returns k, and the Python loop runs step k itself, so that failures carry exactly the Python
-path's status, message and stopping sample. The Python loop also runs the last step (its grasp
-wrenches are solved, not stepped), polls the stop request and updates the progress bar between
-segments.
+path's status, message and stopping sample. The Python loop polls the stop request and updates
+the progress bar between segments. The run's last step (no step follows it: the Python loop
+records its grasp wrenches solved at its state, not stepped) runs in the kernel too when it is a
+recording step (:attr:`FusedLoop.runs_last_step`): its row records the wrenches of its plant
+step's first stage, the same solve at the same state and torques, and the state that step
+reaches is dropped.
 
 The desired motion at every control instant is evaluated before the call (:func:`desired_grid`,
 vectorised for :class:`~comanip.trajectories.QuinticSinusoid`, the same operations in the same
@@ -981,16 +984,32 @@ class FusedLoop:
             last = tuple(lf[ds[i] : ds[i + 1]].copy() for i in range(self.N))
         self.actuators.restore_pending(pending, last)
 
+    @property
+    def runs_last_step(self) -> bool:
+        """Whether the kernel may run the run's last step (``settings.n_steps``): when it is a
+        recording step (the kernel records steps at multiples of ``record_every``; the Python
+        loop records the last one whatever it is). Its row is the Python loop's to the last
+        bit: the grasp wrenches the Python loop solves for at the last state are those the
+        plant step's first stage solves for (the same state, the same torques); the state that
+        step reaches is dropped (:meth:`run` returns the last step's own state), and so is
+        the force sensor's reading of that step (the last step runs alone, and the sensor's
+        wrench buffers are put back as they were before it)."""
+        return bool(self.settings.n_steps % self.settings.record_every == 0)
+
     def run(self, k0: int, k_stop: int, state: Any, rec: Any) -> tuple[int, bool, Any]:
         """Run control steps k0 .. k_stop - 1 (fewer if one must run in Python, or after
         :attr:`target_wall` s of wall time); record their rows in ``rec``. Returns the first
-        step not run, whether it must run in Python, and the plant state there."""
+        step not run, whether it must run in Python, and the plant state there (with the
+        run's last step among those run, ``k_stop = settings.n_steps + 1``: that step's state,
+        as recorded; no step follows it)."""
         st = self.settings
-        n = max(1, min(self.steps_per_segment, k_stop - k0))
+        last_step = k0 == st.n_steps  # the run's last step, alone (runs_last_step)
+        # a segment stops before the last step: that one runs alone (below)
+        n = max(1, min(self.steps_per_segment, k_stop - k0, max(1, st.n_steps - k0)))
         h = st.control_period / st.substeps
         if not self._grid_tried:
             self._grid_tried = True
-            self._grid = run_grid(self.trajectory, state.t, h, st.substeps, st.n_steps - k0)
+            self._grid = run_grid(self.trajectory, state.t, h, st.substeps, st.n_steps + 1 - k0)
             self._grid_k = k0
         grid, j0 = self._grid, k0 - self._grid_k
         if grid is not None and j0 + n <= grid[0].shape[0] and grid[0][j0] == state.t:
@@ -1015,6 +1034,8 @@ class FusedLoop:
         y = self.plant._pack(state)
         frames = self.ctl["frames"]
         has_f_meas = self._take_stages()
+        if last_step:
+            _, wrench_history_before, wrenches_before = self.sensors.buffers()
         # this segment's noise, drawn now in the stages' order (step by step, each step's
         # draws in the order Sensors.observe makes them); what the steps not run did not use
         # is given back below
@@ -1054,6 +1075,12 @@ class FusedLoop:
             frng.bit_generator.state = frng_state
             frng.normal(0.0, self.force_std, (used, N, pk.K))
         self._put_stages(has_f, done)
+        if last_step and done:
+            # The force sensor as the Python loop leaves it: no plant step follows the last
+            # control step there, so no wrench reading is taken after it (the measurement
+            # history, the noise draws and the actuators' buffers are the step's own).
+            history, _, _ = self.sensors.buffers()
+            self.sensors.restore_buffers(history, wrench_history_before, wrenches_before)
         if done:
             # the next segment: about target_wall of wall time
             per_step = wall / done
@@ -1068,6 +1095,12 @@ class FusedLoop:
                 self.controller.compiled_steps_done(self.t_last, V_d[done - 1])
         self._record(rec, row0, k0, k0 + done, X_d, V_d, out_t, out_y, out_res, out_tau,
                      out_cmd, out_theta, out_vor, out_fd, out_s, out_F)  # fmt: skip
+        if done and k0 + done > st.n_steps:
+            # the run's last step ran: its state is the run's last (its row's), not the one
+            # its plant step reached
+            r = st.n_steps // every - row0
+            t_last = float(out_t[r])
+            return k0 + done, False, self.plant._unpack(t_last, out_y[r].copy(), state.attached)
         new_state = self.plant._unpack(t_end, y, state.attached) if done else state
         return k0 + done, status == HANDOVER, new_state
 

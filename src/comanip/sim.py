@@ -33,7 +33,8 @@ its compiled step (the VDC controllers' ``compiled_step``), comanip's own sensor
 stages (with any of their faults: delays, biases, noise, friction), no events, no open grasps
 and no power flows recorded, the steps above run many at a time in one numba call
 (:mod:`comanip.fused_loop`), with the same results to the last bit (tests/test_fused_loop.py);
-Python keeps the stop request, the progress bar, the last step and any step where a guard, the
+Python keeps the stop request, the progress bar, the last step unless it is a recording step
+(:attr:`comanip.fused_loop.FusedLoop.runs_last_step`) and any step where a guard, the
 controller or the plant would fail (the compiled loop hands it back untouched, the stages' delay
 buffers and noise generators as they were). ``meta["loop"]`` is ``"compiled"`` or ``"python"``
 (``meta["loop_reason"]``: why).
@@ -567,11 +568,12 @@ def simulate(
         python_next = False  # the fused loop handed a step over: Python runs it
         k = 0
         while k <= n_steps:
-            # The compiled loop runs the steps it can; a stop request, the last step and a
-            # step it hands over run below, in Python.
+            # The compiled loop runs the steps it can; a stop request, a step it hands over
+            # and the last step unless it is a recording step run below, in Python.
             stop_asked = stop is not None and stop.signal is not None
-            if fast is not None and not python_next and k < n_steps and not stop_asked:
-                k_new, python_next, ctx.state = fast.run(k, n_steps, ctx.state, rec)
+            k_end = n_steps + 1 if fast is not None and fast.runs_last_step else n_steps
+            if fast is not None and not python_next and k < k_end and not stop_asked:
+                k_new, python_next, ctx.state = fast.run(k, k_end, ctx.state, rec)
                 if bar is not None and k_new // 100 > k // 100:
                     bar.update(100 * (k_new // 100 - k // 100))
                 k = k_new
