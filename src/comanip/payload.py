@@ -327,6 +327,10 @@ def internal_part(payload: Payload, pose: ArrayLike, f: ArrayLike) -> FloatArray
     return np.asarray(fv - Wp @ (W @ fv))
 
 
+_BLOCK_ENTRIES = 4096
+"""Grasp-samples per block of :func:`internal_wrenches` (32 KB per temporary array)."""
+
+
 def internal_wrenches(
     payload: Payload, X_o: FloatArray, f: FloatArray, attached: FloatArray | None = None
 ) -> FloatArray:
@@ -378,11 +382,18 @@ def internal_wrenches(
     # grasp-major, sample-minor (k, N, m) layout: the sums over the grasps add whole rows
     fT = np.ascontiguousarray(np.transpose(fv, (2, 1, 0)))
     mT = None if mask is None else np.ascontiguousarray(mask.T)
-    if payload.task_dim == 6:
-        inner = _internal_wrenches_6d(X, fT, P, mT)
-    else:
-        inner = _internal_wrenches_4d(X, fT, P, mT)
-    inner = np.ascontiguousarray(np.transpose(inner, (2, 1, 0)))
+    core = _internal_wrenches_6d if payload.task_dim == 6 else _internal_wrenches_4d
+    m, N = X.shape[0], P.shape[0]
+    # blocks of samples whose temporaries, (N, block) each, stay in the cache and below the
+    # allocator's mmap threshold (a fresh mapping per temporary costs more than the algebra)
+    block = max(64, _BLOCK_ENTRIES // N)
+    innerT = np.empty_like(fT)
+    for lo in range(0, m, block):
+        hi = min(m, lo + block)
+        innerT[:, :, lo:hi] = core(
+            X[lo:hi], fT[:, :, lo:hi], P, None if mT is None else mT[:, lo:hi]
+        )
+    inner = np.ascontiguousarray(np.transpose(innerT, (2, 1, 0)))
     if ok is None:
         return inner
     out = np.full_like(f, np.nan)
