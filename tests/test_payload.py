@@ -383,6 +383,26 @@ def test_batched_internal_wrenches_equal_the_per_sample_internal_part(N: int, k:
     )
 
 
+@pytest.mark.parametrize(("N", "k"), [(2, 4), (3, 6)])
+def test_internal_wrenches_in_blocks_equal_one_block(
+    N: int, k: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Many samples are taken in blocks (their temporaries small): blocks of 16 samples give
+    the one-block values bit for bit, masks and NaN samples included."""
+    import comanip.payload as payload_module
+
+    rng = np.random.default_rng(43 + N)
+    payload = random_payload(rng, N, k)
+    m = 70
+    X = np.array([random_pose(rng, k) for _ in range(m)])
+    f = rng.normal(size=(m, N, k))
+    f[33, 0, 0] = np.nan
+    attached = (rng.uniform(size=(m, N)) < 0.7).astype(float)
+    whole = internal_wrenches(payload, X, f, attached)
+    monkeypatch.setattr(payload_module, "_BLOCK_ENTRIES", 1)  # blocks of 16 samples
+    np.testing.assert_array_equal(internal_wrenches(payload, X, f, attached), whole)
+
+
 def test_symmetric_two_grasp_payload_equal_sharing_does_not_squeeze() -> None:
     """brahmi2013: equal sharing splits forces equally, with no squeeze along the grasp line;
     unequal weights squeeze."""

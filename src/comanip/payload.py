@@ -386,7 +386,7 @@ def internal_wrenches(
     m, N = X.shape[0], P.shape[0]
     # blocks of samples whose temporaries, (N, block) each, stay in the cache and below the
     # allocator's mmap threshold (a fresh mapping per temporary costs more than the algebra)
-    block = max(64, _BLOCK_ENTRIES // N)
+    block = max(16, _BLOCK_ENTRIES // N)
     innerT = np.empty_like(fT)
     for lo in range(0, m, block):
         hi = min(m, lo + block)
