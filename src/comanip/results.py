@@ -295,7 +295,8 @@ def _finite_or_none(x: float) -> float | None:
 
 
 def _rms(x: FloatArray) -> float:
-    if x.size:
+    # (a run that failed has its non-finite samples at its end: the mask at once then)
+    if x.size and math.isfinite(x.flat[-1]):
         # A finite mean of x² means every x was finite (a NaN or an inf would propagate into
         # it): then it is the answer, computed as below without the mask (x * x is a new
         # contiguous array either way: the same sum, to the last bit).
@@ -313,7 +314,7 @@ def _max_abs(x: FloatArray) -> float:
     # mask's copy is most of the cost on a long run) gives the same value; and a finite
     # maximum means nothing was NaN or inf (either would be the maximum).
     a = np.abs(x)
-    if a.size:
+    if a.size and math.isfinite(a.flat[-1]):
         peak = float(np.max(a))
         if math.isfinite(peak):
             return peak
@@ -321,16 +322,6 @@ def _max_abs(x: FloatArray) -> float:
     if not finite.all():
         a = a[finite]
     return float(np.max(a)) if a.size else math.nan
-
-
-def _column_max_abs(x: FloatArray) -> list[float | None]:
-    """:func:`_max_abs` of every column of a (n, m) series (None where not finite), at once
-    when every column's maximum is finite."""
-    if x.shape[0]:
-        peaks = np.max(np.abs(x), axis=0)
-        if np.isfinite(peaks).all():
-            return [float(v) for v in peaks]
-    return [_finite_or_none(_max_abs(x[:, j])) for j in range(x.shape[1])]
 
 
 def axis_metrics(t: FloatArray, e: FloatArray, last: float = 2.0) -> dict[str, float | None]:
@@ -379,7 +370,9 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     if result.task_dim == 6 and e.shape[1] >= 6:
         # The angle of R_dᵀ R_o: the norm of the rotation-vector error (rx, ry, rz above).
         error["orientation"] = axis_metrics(t, orientation_error(e), 2.0)
-    peak_tau = [_column_max_abs(tau) for tau in result.tau]
+    peak_tau = [
+        [_finite_or_none(_max_abs(tau[:, j])) for j in range(tau.shape[1])] for tau in result.tau
+    ]
     n = result.n_samples
     f_int = np.linalg.norm(result.internal_wrenches.reshape(n, -1), axis=1)
     f_all = np.linalg.norm(result.grasp_wrenches.reshape(n, -1), axis=1)
