@@ -74,6 +74,7 @@ import contextlib
 import csv
 import dataclasses
 import errno
+import functools
 import io
 import json
 import math
@@ -294,18 +295,29 @@ def _finite_or_none(x: float) -> float | None:
 
 
 def _rms(x: FloatArray) -> float:
+    # (a run that failed has its non-finite samples at its end: the mask at once then)
+    if x.size and math.isfinite(x.flat[-1]):
+        # A finite mean of x² means every x was finite (a NaN or an inf would propagate into
+        # it): then it is the answer, computed as below without the mask (x * x is a new
+        # contiguous array either way: the same sum, to the last bit).
+        mean = float(np.mean(x * x))
+        if math.isfinite(mean):
+            return math.sqrt(mean)
     finite = np.isfinite(x)
     if not finite.all():
         x = x[finite]
-    # x * x is a new contiguous array either way (the same values in the same order as after
-    # the mask's copy): the same sum, to the last bit.
     return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
 
 
 def _max_abs(x: FloatArray) -> float:
     # A maximum is exact whatever the order: masking only when something is not finite (the
-    # mask's copy is most of the cost on a long run) gives the same value.
+    # mask's copy is most of the cost on a long run) gives the same value; and a finite
+    # maximum means nothing was NaN or inf (either would be the maximum).
     a = np.abs(x)
+    if a.size and math.isfinite(a.flat[-1]):
+        peak = float(np.max(a))
+        if math.isfinite(peak):
+            return peak
     finite = np.isfinite(a)
     if not finite.all():
         a = a[finite]
@@ -717,10 +729,17 @@ def _layout(header: tuple[str, ...], body: Sequence[tuple[str, ...]]) -> str:
 
 # --------------------------------------------------------------------------- files
 def versions() -> dict[str, str]:
-    """Versions of comanip, numpy, Pinocchio and Python (for meta.json).
+    """Versions of comanip, numpy, Pinocchio and Python (for meta.json), a fresh dict each call.
 
     Pinocchio's is its installed distribution's (``pin``), read without importing it: a run on
-    the compiled backend never loads Pinocchio."""
+    the compiled backend never loads Pinocchio. Read once per process (the installed packages
+    do not change under a running process; reading a distribution's metadata parses its
+    METADATA file, about 1 ms, which every run of a study would pay)."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:
     from importlib import metadata
 
     import comanip
