@@ -14,6 +14,7 @@ and the diagnostics must agree to 1e-10 (relative for large values).
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ from comanip.control.recursion import (
     tip_wrench,
     vdc_recursion,
 )
-from comanip.errors import SingularityError
+from comanip.errors import ConfigError, SingularityError
 from comanip.payload import (
     Payload,
     brahmi2013_payload,
@@ -44,7 +45,7 @@ from comanip.payload import (
     grasp_poses,
     grasp_velocity_drift,
 )
-from comanip.rigid_body import RigidBodyInertia, gravity_wrench, regressor
+from comanip.rigid_body import N_PARAMETERS, RigidBodyInertia, gravity_wrench, regressor
 from comanip.robots import (
     Arm,
     DifferentialDrivePlatform,
@@ -534,6 +535,30 @@ def test_a_one_joint_arm_is_refused_and_a_singular_jacobian_raises() -> None:
     before = c.theta_hat
     with pytest.raises(SingularityError, match="ill-conditioned"):
         c.step(c.period, Measurement(c.period, tuple(q), m.zeta, m.X_o, m.V_o))
+    np.testing.assert_array_equal(c.theta_hat, before)  # a refused step changes nothing
+
+
+def test_a_non_finite_adaptation_input_raises_and_changes_no_estimate() -> None:
+    """A NaN velocity of robot 1 makes its bodies' Y^T (V_r - V) non-finite: the step raises
+    naming the first non-finite entry (every entry before it finite: the object's and robot 0's
+    bodies were updated before robot 1's were reached) and leaves θ̂ as it was."""
+    robots = (li_ge_wang_2008("a"), li_ge_wang_2008("b"))
+    c = make_controller("paper", robots, brahmi2013_payload(), brahmi2013_trajectory())
+    assert isinstance(c, PaperVDC)
+    c.start_tolerance = np.inf
+    m = random_state(robots, np.random.default_rng(3), 0.0)
+    c.reset(m)
+    c.step(0.0, m)  # a good step first: θ̂ moves
+    before = c.theta_hat.copy()
+    zeta = list(m.zeta)
+    zeta[1] = zeta[1].copy()
+    zeta[1][3] = np.nan  # robot 1's second arm joint rate
+    with pytest.raises(ConfigError, match=r"s must be finite, got s\[(\d+)\] = nan") as info:
+        c.step(c.period, Measurement(c.period, m.q, tuple(zeta), m.X_o, m.V_o))
+    bad = int(re.search(r"s\[(\d+)\]", str(info.value)).group(1))  # type: ignore[union-attr]
+    s_theta = c._fast_state().frames[1 - c._fast_state().current].v["s_theta"].ravel()
+    assert bad >= N_PARAMETERS * c._offsets[1]  # in robot 1's bodies
+    assert np.all(np.isfinite(s_theta[:bad])) and not np.isfinite(s_theta[bad])
     np.testing.assert_array_equal(c.theta_hat, before)  # a refused step changes nothing
 
 

@@ -47,6 +47,7 @@ contract.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -201,39 +202,43 @@ def build_chains(robots: tuple[MobileManipulator, ...]) -> Chains:
     )
 
 
+def _shape(value: Any) -> tuple[int, ...]:
+    """A field's shape: ``value`` itself if a tuple (a field of zeros), else its array shape."""
+    return value if isinstance(value, tuple) else np.shape(value)
+
+
 def _pack(
-    fields: tuple[str, ...], arrays: dict[str, NDArray[np.generic]], dtype: type
+    fields: tuple[str, ...], arrays: dict[str, Any], dtype: type
 ) -> tuple[NDArray[np.generic], dict[str, NDArray[np.generic]], IntArray]:
     """One flat buffer holding ``arrays`` (missing fields: empty), its views, layout rows
-    ``(offset, d0, d1, d2)`` (unused dimensions 1)."""
-    shapes = [np.shape(arrays[f]) if f in arrays else (0,) for f in fields]
-    sizes = [int(np.prod(sh)) for sh in shapes]
-    buf: NDArray[np.generic] = np.zeros(int(sum(sizes)), dtype=dtype)
-    rows = np.ones((len(fields), 4), dtype=np.int64)
+    ``(offset, d0, d1, d2)`` (unused dimensions 1).
+
+    Plain Python on shapes (math.prod, one list of rows): numpy's per-call overhead on ~40
+    tiny shapes was most of a controller's set-up (pack_vdc ~1.7 ms at N = 2)."""
+    shapes = [_shape(arrays[f]) if f in arrays else (0,) for f in fields]
+    sizes = [math.prod(sh) for sh in shapes]
+    buf: NDArray[np.generic] = np.zeros(sum(sizes), dtype=dtype)
+    rows_list = []
     views = {}
     offset = 0
     for f, sh, size in zip(fields, shapes, sizes, strict=True):
         view = buf[offset : offset + size].reshape(sh)
-        if f in arrays:
-            view[...] = arrays[f]
+        value = arrays.get(f)
+        if value is not None and not isinstance(value, tuple):
+            view[...] = value
         views[f] = view
-        k = fields.index(f)
-        rows[k, 0] = offset
-        rows[k, 1 : 1 + len(sh)] = sh
+        rows_list.append((offset, *sh, *(1,) * (3 - len(sh))))
         offset += size
+    rows = np.array(rows_list, dtype=np.int64)
     return buf, views, rows
 
 
 class Packed:
     """The buffers of one controller: ``layout``, ``ib``, ``fb`` and two frames, with named
-    views (``i``, ``f``, ``frames[k]``) that Python reads and writes."""
+    views (``i``, ``f``, ``frames[k]``) that Python reads and writes. A field's value is
+    its array, or its shape (a tuple) for a field of zeros."""
 
-    def __init__(
-        self,
-        ints: dict[str, NDArray[np.generic]],
-        floats: dict[str, NDArray[np.generic]],
-        frame: dict[str, NDArray[np.generic]],
-    ) -> None:
+    def __init__(self, ints: dict[str, Any], floats: dict[str, Any], frame: dict[str, Any]) -> None:
         self.ib, self.i, rows_i = _pack(INT_FIELDS, ints, np.int64)
         self.fb, self.f, rows_f = _pack(FLOAT_FIELDS, floats, np.float64)
         packed = [_pack(FRAME_FIELDS, frame, np.float64) for _ in range(2)]
@@ -267,24 +272,24 @@ def _chain_arrays(chains: Chains) -> tuple[dict[str, Any], dict[str, Any]]:
         "tip_p": chains.tip_p,
         "wheel_radius": chains.wheel_radius,
         "half_track": chains.half_track,
-        "R_rel": np.zeros((C, 3, 3)),
-        "r_rel": np.zeros((C, 3)),
+        "R_rel": (C, 3, 3),
+        "r_rel": (C, 3),
         # one row more: the object's (a VDC controller's body 0)
-        "R_W": np.zeros((C + 1, 3, 3)),
-        "p_W": np.zeros((C, 3)),
-        "V": np.zeros((C + 1, 6)),
-        "V_r": np.zeros((C + 1, 6)),
-        "dV_r": np.zeros((C + 1, 6)),
-        "drift_c": np.zeros((C, 6)),
-        "Jinv": np.zeros((N, nd_max, 4)),
-        "scalars": np.zeros(N_SCALARS),
-        "X_o": np.zeros(4),
-        "V_o": np.zeros(4),
-        "X_d": np.zeros(4),
-        "V_d": np.zeros(4),
-        "A_d": np.zeros(4),
-        "f_tmp": np.zeros((2, N, 4)),
-        "scratch": np.zeros(SCRATCH_SIZE + N),
+        "R_W": (C + 1, 3, 3),
+        "p_W": (C, 3),
+        "V": (C + 1, 6),
+        "V_r": (C + 1, 6),
+        "dV_r": (C + 1, 6),
+        "drift_c": (C, 6),
+        "Jinv": (N, nd_max, 4),
+        "scalars": np.zeros(N_SCALARS),  # filled in by the pack_* functions
+        "X_o": (4,),
+        "V_o": (4,),
+        "X_d": (4,),
+        "V_d": (4,),
+        "A_d": (4,),
+        "f_tmp": (2, N, 4),
+        "scratch": (SCRATCH_SIZE + N,),
     }
     return ints, floats
 
@@ -298,26 +303,26 @@ def _frame_arrays(chains: Chains, n_bodies: int) -> dict[str, Any]:
     nd_max = int(chains.n_joints.max()) + 2
     B = n_bodies
     return {
-        "q": np.zeros(nq),
-        "zeta": np.zeros(nz),
-        "f_meas": np.zeros((N, 4)),
-        "tau": np.zeros(nz),
-        "u": np.zeros(nz),
-        "zeta_r": np.zeros(nz),
-        "dzeta_r": np.zeros(nz),
-        "J_i": np.zeros((N, 4, nd_max)),
-        "s": np.zeros((N, 4)),
-        "object_side_error": np.zeros((N, 4)),
-        "V_o_r": np.zeros(4),
-        "dV_o_r": np.zeros(4),
-        "f_d": np.zeros((N, 4)),
-        "tip": np.zeros((N, 4)),
-        "F_cut": np.zeros((C, 6)),
-        "F_star": np.zeros((B, 6)),
-        "s_theta": np.zeros((B, N_PARAMETERS)),
-        "cond": np.zeros(N),
-        "r": np.zeros((N, 3)),
-        "theta_used": np.zeros((B, N_PARAMETERS)),
+        "q": (nq,),
+        "zeta": (nz,),
+        "f_meas": (N, 4),
+        "tau": (nz,),
+        "u": (nz,),
+        "zeta_r": (nz,),
+        "dzeta_r": (nz,),
+        "J_i": (N, 4, nd_max),
+        "s": (N, 4),
+        "object_side_error": (N, 4),
+        "V_o_r": (4,),
+        "dV_o_r": (4,),
+        "f_d": (N, 4),
+        "tip": (N, 4),
+        "F_cut": (C, 6),
+        "F_star": (B, 6),
+        "s_theta": (B, N_PARAMETERS),
+        "cond": (N,),
+        "r": (N, 3),
+        "theta_used": (B, N_PARAMETERS),
     }
 
 
@@ -376,10 +381,10 @@ def pack_vdc(
         p_grasp=p_grasp,
         grasp_yaw=grasp_yaw,
         alpha=alpha,
-        gamma=np.zeros((N, 4)) if gamma is None else gamma,
-        K_diag=np.zeros((B, 6)) if K_diag is None else K_diag,
-        damping=np.zeros(nz) if damping is None else damping,
-        f_int=np.zeros((N, 4)) if f_int is None else f_int,
+        gamma=(N, 4) if gamma is None else gamma,
+        K_diag=(B, 6) if K_diag is None else K_diag,
+        damping=(nz,) if damping is None else damping,
+        f_int=(N, 4) if f_int is None else f_int,
         rho=rho,
         lower=lower,
         upper=upper,
@@ -751,9 +756,12 @@ def _right_inverse(
     oJ = lay[R_J_I, 0] + i * 4 * ndm
     oX = lay[F_JINV, 0] + i * ndm * 4
     oS = lay[F_SCRATCH, 0]
-    if i < 0 or ndm < 0 or oJ < 0 or oX < 0 or oS < 0:
-        return np.nan  # offsets are never negative: tells LLVM (module docstring)
+    # offsets are never negative: clamped, which tells LLVM (module docstring) without a
+    # second exit (which would keep numba's reference counting of the arrays)
+    ndm, oJ, oX, oS = max(ndm, 0), max(oJ, 0), max(oX, 0), max(oS, 0)
     oG, oGi = oS + _SC_G, oS + _SC_GINV
+    # one exit (a return per case would keep numba's reference counting of the arrays)
+    cond = np.inf
     if nd == 4:
         for a in range(4):
             for j in range(4):
@@ -761,36 +769,38 @@ def _right_inverse(
         if not _invert(fb, oG, oS + _SC_M, fb, oX):
             for k in range(16):
                 fb[oX + k] = np.nan
-            return np.inf
-        n1 = 0.0
-        n2 = 0.0
-        for j in range(4):
-            c1 = 0.0
-            c2 = 0.0
-            for a in range(4):
-                c1 += abs(fr[oJ + a * ndm + j])
-                c2 += abs(fb[oX + 4 * a + j])
-            n1 = max(n1, c1)
-            n2 = max(n2, c2)
-        return n1 * n2
-    for a in range(4):
-        for b in range(4):
-            acc = 0.0
+        else:
+            n1 = 0.0
+            n2 = 0.0
+            for j in range(4):
+                c1 = 0.0
+                c2 = 0.0
+                for a in range(4):
+                    c1 += abs(fr[oJ + a * ndm + j])
+                    c2 += abs(fb[oX + 4 * a + j])
+                n1 = max(n1, c1)
+                n2 = max(n2, c2)
+            cond = n1 * n2
+    else:
+        for a in range(4):
+            for b in range(4):
+                acc = 0.0
+                for j in range(nd):
+                    acc += fr[oJ + a * ndm + j] * fr[oJ + b * ndm + j]
+                fb[oG + 4 * a + b] = acc
+        hi, lo = _sym_eig_extremes(fb, oG, oS + _SC_EIG)
+        if not (lo > 0.0 and _invert(fb, oG, oS + _SC_M, fb, oGi)):
+            for k in range(4 * nd):
+                fb[oX + k] = np.nan
+        else:
             for j in range(nd):
-                acc += fr[oJ + a * ndm + j] * fr[oJ + b * ndm + j]
-            fb[oG + 4 * a + b] = acc
-    hi, lo = _sym_eig_extremes(fb, oG, oS + _SC_EIG)
-    if not (lo > 0.0 and _invert(fb, oG, oS + _SC_M, fb, oGi)):
-        for k in range(4 * nd):
-            fb[oX + k] = np.nan
-        return np.inf
-    for j in range(nd):
-        for b in range(4):
-            acc = 0.0
-            for a in range(4):
-                acc += fr[oJ + a * ndm + j] * fb[oGi + 4 * a + b]
-            fb[oX + 4 * j + b] = acc
-    return float(np.sqrt(hi / lo))
+                for b in range(4):
+                    acc = 0.0
+                    for a in range(4):
+                        acc += fr[oJ + a * ndm + j] * fb[oGi + 4 * a + b]
+                    fb[oX + 4 * j + b] = acc
+            cond = float(np.sqrt(hi / lo))
+    return cond
 
 
 @njit(cache=True, error_model="numpy")
@@ -1064,51 +1074,52 @@ def _share(
     active if ``all_active`` or mask[o_mask + i]; W[o_ws:o_ws + 64] scratch; f_i into
     out[o_out + 4i]. The blocks are
     ``W_i = [[I, 0], [(-r_y, r_x, 0), 1]]`` (payload.grasp_map_blocks), kept implicit."""
-    if o_r < 0 or o_al < 0 or o_mask < 0 or o_ws < 0 or o_out < 0 or N < 0:
-        return  # offsets are never negative: tells LLVM (module docstring)
+    # offsets are never negative: clamped, which tells LLVM (module docstring) without a
+    # second exit (which would keep numba's reference counting of the arrays)
+    o_r, o_al, o_mask = max(o_r, 0), max(o_al, 0), max(o_mask, 0)
+    o_ws, o_out = max(o_ws, 0), max(o_out, 0)
     n_active = 0
     for i in range(N):
         if all_active or mask[o_mask + i]:
             n_active += 1
     for k in range(4 * N):
         out[o_out + k] = 0.0
-    if n_active == 0:
-        return
-    oG = o_ws + _SC_G
-    for k in range(16):
-        W[oG + k] = 0.0
-    for i in range(N):
-        if not (all_active or mask[o_mask + i]):
-            continue
-        a = al[o_al + i]
-        rx, ry = r[o_r + 3 * i], r[o_r + 3 * i + 1]
-        # α_i W_i W_i^T
-        W[oG + 0] += a
-        W[oG + 5] += a
-        W[oG + 10] += a
-        W[oG + 3] += a * -ry
-        W[oG + 12] += a * -ry
-        W[oG + 7] += a * rx
-        W[oG + 13] += a * rx
-        W[oG + 15] += a * (1.0 + rx * rx + ry * ry)
-    oGi = o_ws + _SC_GINV
-    if not _invert(W, oG, o_ws + _SC_M, W, oGi):
-        for k in range(4 * N):
-            out[o_out + k] = np.nan
-        return
-    y0 = W[oGi] * F0 + W[oGi + 1] * F1 + W[oGi + 2] * F2 + W[oGi + 3] * F3
-    y1 = W[oGi + 4] * F0 + W[oGi + 5] * F1 + W[oGi + 6] * F2 + W[oGi + 7] * F3
-    y2 = W[oGi + 8] * F0 + W[oGi + 9] * F1 + W[oGi + 10] * F2 + W[oGi + 11] * F3
-    y3 = W[oGi + 12] * F0 + W[oGi + 13] * F1 + W[oGi + 14] * F2 + W[oGi + 15] * F3
-    for i in range(N):
-        if all_active or mask[o_mask + i]:
+    if n_active > 0:  # one exit (module docstring: reference counting)
+        oG = o_ws + _SC_G
+        for k in range(16):
+            W[oG + k] = 0.0
+        for i in range(N):
+            if not (all_active or mask[o_mask + i]):
+                continue
             a = al[o_al + i]
             rx, ry = r[o_r + 3 * i], r[o_r + 3 * i + 1]
-            o = o_out + 4 * i
-            out[o] = a * (y0 - ry * y3)
-            out[o + 1] = a * (y1 + rx * y3)
-            out[o + 2] = a * y2
-            out[o + 3] = a * y3
+            # α_i W_i W_i^T
+            W[oG + 0] += a
+            W[oG + 5] += a
+            W[oG + 10] += a
+            W[oG + 3] += a * -ry
+            W[oG + 12] += a * -ry
+            W[oG + 7] += a * rx
+            W[oG + 13] += a * rx
+            W[oG + 15] += a * (1.0 + rx * rx + ry * ry)
+        oGi = o_ws + _SC_GINV
+        if not _invert(W, oG, o_ws + _SC_M, W, oGi):
+            for k in range(4 * N):
+                out[o_out + k] = np.nan
+        else:
+            y0 = W[oGi] * F0 + W[oGi + 1] * F1 + W[oGi + 2] * F2 + W[oGi + 3] * F3
+            y1 = W[oGi + 4] * F0 + W[oGi + 5] * F1 + W[oGi + 6] * F2 + W[oGi + 7] * F3
+            y2 = W[oGi + 8] * F0 + W[oGi + 9] * F1 + W[oGi + 10] * F2 + W[oGi + 11] * F3
+            y3 = W[oGi + 12] * F0 + W[oGi + 13] * F1 + W[oGi + 14] * F2 + W[oGi + 15] * F3
+            for i in range(N):
+                if all_active or mask[o_mask + i]:
+                    a = al[o_al + i]
+                    rx, ry = r[o_r + 3 * i], r[o_r + 3 * i + 1]
+                    o = o_out + 4 * i
+                    out[o] = a * (y0 - ry * y3)
+                    out[o + 1] = a * (y1 + rx * y3)
+                    out[o + 2] = a * y2
+                    out[o + 3] = a * y3
 
 
 @njit(cache=True, error_model="numpy")
@@ -1230,17 +1241,26 @@ def _regress(
         n = h × lin + I_A β + ω × (I_A w_r) - (θ4 + θ5 + θ6) c
 
     (the columns of the readable regressor summed against θ), and Y^T e column by column."""
+    # Every array's last use is unconditional (the layout and the float buffer read up front,
+    # the frame written last): numba then prunes the reference-count pair of each array
+    # argument, which a last use inside a branch keeps (an atomic call each, per body).
     o_dV, o_Vr, o_V = lay[F_DV_R, 0] + 6 * cb, lay[F_V_R, 0] + 6 * cb, lay[F_V, 0] + 6 * cb
     oR = lay[F_R_W, 0] + 9 * cb
-    g0, g1, g2 = grav * fb[oR + 6], grav * fb[oR + 7], grav * fb[oR + 8]
+    oK = lay[F_K_DIAG, 0] + 6 * b
     o_F, o_s = lay[R_F_STAR, 0] + 6 * b, lay[R_S_THETA, 0] + N_PARAMETERS * b
-    if b < 0 or cb < 0 or o_dV < 0 or o_Vr < 0 or o_V < 0 or oR < 0 or o_F < 0 or o_s < 0:
-        return  # offsets are never negative: tells LLVM (module docstring)
+    # offsets are never negative: clamped (not an early return, which would be a second exit
+    # and keep the reference counting) so that LLVM knows it (module docstring)
+    b, o_dV, o_Vr, o_V, oR = max(b, 0), max(o_dV, 0), max(o_Vr, 0), max(o_V, 0), max(oR, 0)
+    o_F, o_s, oK = max(o_F, 0), max(o_s, 0), max(oK, 0)
+    g0, g1, g2 = grav * fb[oR + 6], grav * fb[oR + 7], grav * fb[oR + 8]
     a0, a1, a2 = fb[o_dV], fb[o_dV + 1], fb[o_dV + 2]
     al0, al1, al2 = fb[o_dV + 3], fb[o_dV + 4], fb[o_dV + 5]
     u0, u1, u2 = fb[o_Vr], fb[o_Vr + 1], fb[o_Vr + 2]
     v0, v1, v2 = fb[o_Vr + 3], fb[o_Vr + 4], fb[o_Vr + 5]
+    x0, x1, x2 = fb[o_V], fb[o_V + 1], fb[o_V + 2]
     w0, w1, w2 = fb[o_V + 3], fb[o_V + 4], fb[o_V + 5]
+    K0, K1, K2 = fb[oK], fb[oK + 1], fb[oK + 2]  # read always (the buffers have K_diag)
+    K3, K4, K5 = fb[oK + 3], fb[oK + 4], fb[oK + 5]
     l0 = a0 + w1 * u2 - w2 * u1 + g0
     l1 = a1 + w2 * u0 - w0 * u2 + g1
     l2 = a2 + w0 * u1 - w1 * u0 + g2
@@ -1259,9 +1279,9 @@ def _regress(
     p0 = v1 * h2 - v2 * h1
     p1 = v2 * h0 - v0 * h2
     p2 = v0 * h1 - v1 * h0
-    fr[o_F] = m * l0 + (al1 * h2 - al2 * h1) + (w1 * p2 - w2 * p1)
-    fr[o_F + 1] = m * l1 + (al2 * h0 - al0 * h2) + (w2 * p0 - w0 * p2)
-    fr[o_F + 2] = m * l2 + (al0 * h1 - al1 * h0) + (w0 * p1 - w1 * p0)
+    F0 = m * l0 + (al1 * h2 - al2 * h1) + (w1 * p2 - w2 * p1)
+    F1 = m * l1 + (al2 * h0 - al0 * h2) + (w2 * p0 - w0 * p2)
+    F2 = m * l2 + (al0 * h1 - al1 * h0) + (w0 * p1 - w1 * p0)
     # I_A β and I_A w_r
     k0 = Ixx * b0 + Ixy * b1 + Ixz * b2
     k1 = Ixy * b0 + Iyy * b1 + Iyz * b2
@@ -1269,49 +1289,45 @@ def _regress(
     j0 = Ixx * v0 + Ixy * v1 + Ixz * v2
     j1 = Ixy * v0 + Iyy * v1 + Iyz * v2
     j2 = Ixz * v0 + Iyz * v1 + Izz * v2
-    fr[o_F + 3] = (h1 * l2 - h2 * l1) + k0 + (w1 * j2 - w2 * j1) - tr * c0
-    fr[o_F + 4] = (h2 * l0 - h0 * l2) + k1 + (w2 * j0 - w0 * j2) - tr * c1
-    fr[o_F + 5] = (h0 * l1 - h1 * l0) + k2 + (w0 * j1 - w1 * j0) - tr * c2
+    F3 = (h1 * l2 - h2 * l1) + k0 + (w1 * j2 - w2 * j1) - tr * c0
+    F4 = (h2 * l0 - h0 * l2) + k1 + (w2 * j0 - w0 * j2) - tr * c1
+    F5 = (h0 * l1 - h1 * l0) + k2 + (w0 * j1 - w1 * j0) - tr * c2
+    ef0, ef1, ef2 = u0 - x0, u1 - x1, u2 - x2
+    en0, en1, en2 = v0 - w0, v1 - w1, v2 - w2
     if use_K:
-        oK = lay[F_K_DIAG, 0] + 6 * b
-        for a in range(6):
-            fr[o_F + a] += fb[oK + a] * (fb[o_Vr + a] - fb[o_V + a])
-    if not with_s:
-        return
-    ef0 = fb[o_Vr] - fb[o_V]
-    ef1 = fb[o_Vr + 1] - fb[o_V + 1]
-    ef2 = fb[o_Vr + 2] - fb[o_V + 2]
-    en0 = fb[o_Vr + 3] - fb[o_V + 3]
-    en1 = fb[o_Vr + 4] - fb[o_V + 4]
-    en2 = fb[o_Vr + 5] - fb[o_V + 5]
-    fr[o_s] = l0 * ef0 + l1 * ef1 + l2 * ef2
-    # columns 1-3: -α × e_f + w_r × (ω × e_f) + lin × e_n
-    q0 = w1 * ef2 - w2 * ef1
-    q1 = w2 * ef0 - w0 * ef2
-    q2 = w0 * ef1 - w1 * ef0
-    fr[o_s + 1] = -(al1 * ef2 - al2 * ef1) + (v1 * q2 - v2 * q1) + (l1 * en2 - l2 * en1)
-    fr[o_s + 2] = -(al2 * ef0 - al0 * ef2) + (v2 * q0 - v0 * q2) + (l2 * en0 - l0 * en2)
-    fr[o_s + 3] = -(al0 * ef1 - al1 * ef0) + (v0 * q1 - v1 * q0) + (l0 * en1 - l1 * en0)
-    # columns 4-12 from K_j . e_n = L(β)_j . e_n - L(w_r)_j . (ω × e_n), j = xx..yz
-    z0 = w1 * en2 - w2 * en1
-    z1 = w2 * en0 - w0 * en2
-    z2 = w0 * en1 - w1 * en0
-    kxx = b0 * en0 - v0 * z0
-    kyy = b1 * en1 - v1 * z1
-    kzz = b2 * en2 - v2 * z2
-    kxy = b1 * en0 + b0 * en1 - (v1 * z0 + v0 * z1)
-    kxz = b2 * en0 + b0 * en2 - (v2 * z0 + v0 * z2)
-    kyz = b2 * en1 + b1 * en2 - (v2 * z1 + v1 * z2)
-    ce = c0 * en0 + c1 * en1 + c2 * en2
-    fr[o_s + 4] = kyy + kzz - ce
-    fr[o_s + 5] = kxx + kzz - ce
-    fr[o_s + 6] = kxx + kyy - ce
-    fr[o_s + 7] = -kxy
-    fr[o_s + 8] = -kxz
-    fr[o_s + 9] = -kyz
-    fr[o_s + 10] = kxx
-    fr[o_s + 11] = kyy
-    fr[o_s + 12] = kzz
+        F0, F1, F2 = F0 + K0 * ef0, F1 + K1 * ef1, F2 + K2 * ef2
+        F3, F4, F5 = F3 + K3 * en0, F4 + K4 * en1, F5 + K5 * en2
+    if with_s:
+        fr[o_s] = l0 * ef0 + l1 * ef1 + l2 * ef2
+        # columns 1-3: -α × e_f + w_r × (ω × e_f) + lin × e_n
+        q0 = w1 * ef2 - w2 * ef1
+        q1 = w2 * ef0 - w0 * ef2
+        q2 = w0 * ef1 - w1 * ef0
+        fr[o_s + 1] = -(al1 * ef2 - al2 * ef1) + (v1 * q2 - v2 * q1) + (l1 * en2 - l2 * en1)
+        fr[o_s + 2] = -(al2 * ef0 - al0 * ef2) + (v2 * q0 - v0 * q2) + (l2 * en0 - l0 * en2)
+        fr[o_s + 3] = -(al0 * ef1 - al1 * ef0) + (v0 * q1 - v1 * q0) + (l0 * en1 - l1 * en0)
+        # columns 4-12 from K_j . e_n = L(β)_j . e_n - L(w_r)_j . (ω × e_n), j = xx..yz
+        z0 = w1 * en2 - w2 * en1
+        z1 = w2 * en0 - w0 * en2
+        z2 = w0 * en1 - w1 * en0
+        kxx = b0 * en0 - v0 * z0
+        kyy = b1 * en1 - v1 * z1
+        kzz = b2 * en2 - v2 * z2
+        kxy = b1 * en0 + b0 * en1 - (v1 * z0 + v0 * z1)
+        kxz = b2 * en0 + b0 * en2 - (v2 * z0 + v0 * z2)
+        kyz = b2 * en1 + b1 * en2 - (v2 * z1 + v1 * z2)
+        ce = c0 * en0 + c1 * en1 + c2 * en2
+        fr[o_s + 4] = kyy + kzz - ce
+        fr[o_s + 5] = kxx + kzz - ce
+        fr[o_s + 6] = kxx + kyy - ce
+        fr[o_s + 7] = -kxy
+        fr[o_s + 8] = -kxz
+        fr[o_s + 9] = -kyz
+        fr[o_s + 10] = kxx
+        fr[o_s + 11] = kyy
+        fr[o_s + 12] = kzz
+    fr[o_F], fr[o_F + 1], fr[o_F + 2] = F0, F1, F2
+    fr[o_F + 3], fr[o_F + 4], fr[o_F + 5] = F3, F4, F5
 
 
 def regress(
@@ -1324,6 +1340,7 @@ def regress(
     rows = {"dV_r": dV, "V_r": V_r, "V": V}
     floats: dict[str, NDArray[np.generic]] = {k: np.reshape(v, (1, 6)) for k, v in rows.items()}
     floats["R_W"] = R
+    floats["K_diag"] = np.zeros((1, 6))  # read (not used) without K
     p = Packed({}, floats, {"F_star": np.zeros((1, 6)), "s_theta": np.zeros((1, N_PARAMETERS))})
     th = np.ascontiguousarray(theta, dtype=np.float64).reshape(1, N_PARAMETERS)
     fb, fr = np.asarray(p.fb, dtype=np.float64), np.asarray(p.frame_buffers[0], dtype=np.float64)
@@ -1353,17 +1370,36 @@ def _grasp_targets(
     error ``s_i = V_g_r - J_i ζ_i`` into the frame. Needs :func:`_kinematics` first."""
     ovr, odvr, oVo, oXo = lay[R_V_O_R, 0], lay[R_DV_O_R, 0], lay[F_V_O, 0], lay[F_X_O, 0]
     o_r = lay[R_R, 0] + 3 * i
-    if i < 0 or ovr < 0 or odvr < 0 or oVo < 0 or oXo < 0 or o_r < 0:
-        return (
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        )  # offsets are never negative: tells LLVM (module docstring)
+    # every offset first, one guard: a second return after the stores below would keep
+    # numba's reference counting of the array arguments (one exit otherwise)
+    oe = lay[R_OSE, 0] + 4 * i
+    d0 = ib[lay[I_DOF_START, 0] + i]
+    nd = ib[lay[I_DOF_START, 0] + i + 1] - d0
+    oz = lay[R_ZETA, 0] + d0
+    ndm = lay[R_J_I, 3]
+    oJ = lay[R_J_I, 0] + i * 4 * ndm
+    e = ib[lay[I_BODY_START, 0] + i] + ib[lay[I_N_JOINTS, 0] + i] + 1
+    oRE, opE = lay[F_R_W, 0] + 9 * e, lay[F_P_W, 0] + 3 * e
+    ogy = lay[F_GRASP_YAW, 0] + i
+    os_ = lay[R_S, 0] + 4 * i
+    if (
+        i < 0
+        or ovr < 0
+        or odvr < 0
+        or oVo < 0
+        or oXo < 0
+        or o_r < 0
+        or oe < 0
+        or d0 < 0
+        or oz < 0
+        or ndm < 0
+        or oJ < 0
+        or oRE < 0
+        or opE < 0
+        or ogy < 0
+        or os_ < 0
+    ):
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # offsets >= 0 (module docstring)
     rx, ry = fr[o_r], fr[o_r + 1]
     bd = fb[oVo + 3]
     V3 = fr[ovr + 3]
@@ -1376,19 +1412,11 @@ def _grasp_targets(
     dg1 = fr[odvr + 1] + rx * dV3 - (V3 * bd) * ry
     dg2 = fr[odvr + 2]
     dg3 = dV3
-    oe = lay[R_OSE, 0] + 4 * i
     e3 = V3 - bd
     fr[oe] = (fr[ovr] - fb[oVo]) - ry * e3
     fr[oe + 1] = (fr[ovr + 1] - fb[oVo + 1]) + rx * e3
     fr[oe + 2] = fr[ovr + 2] - fb[oVo + 2]
     fr[oe + 3] = e3
-    d0 = ib[lay[I_DOF_START, 0] + i]
-    nd = ib[lay[I_DOF_START, 0] + i + 1] - d0
-    oz = lay[R_ZETA, 0] + d0
-    ndm = lay[R_J_I, 3]
-    oJ = lay[R_J_I, 0] + i * 4 * ndm
-    if oe < 0 or d0 < 0 or oz < 0 or ndm < 0 or oJ < 0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # offsets >= 0 (module docstring)
     Jz0 = Jz1 = Jz2 = Jz3 = 0.0
     for j in range(nd):
         z = fr[oz + j]
@@ -1396,20 +1424,24 @@ def _grasp_targets(
         Jz1 += fr[oJ + ndm + j] * z
         Jz2 += fr[oJ + 2 * ndm + j] * z
         Jz3 += fr[oJ + 3 * ndm + j] * z
+    # what the open-grasp feedback reads, read unconditionally (the arrays' last uses outside
+    # the branch: numba prunes their reference counting)
+    R0, R1, R3, R4 = fb[oRE], fb[oRE + 1], fb[oRE + 3], fb[oRE + 4]
+    pE0, pE1, pE2 = fb[opE], fb[opE + 1], fb[opE + 2]
+    X0, X1, X2, X3 = fb[oXo], fb[oXo + 1], fb[oXo + 2], fb[oXo + 3]
+    Vo0, Vo1, Vo2 = fb[oVo], fb[oVo + 1], fb[oVo + 2]
+    gyaw = fb[ogy]
+    rz = fr[o_r + 2]
     if free:
-        b0 = ib[lay[I_BODY_START, 0] + i]
-        e = b0 + ib[lay[I_N_JOINTS, 0] + i] + 1
-        oRE, opE = lay[F_R_W, 0] + 9 * e, lay[F_P_W, 0] + 3 * e
-        yaw = np.arctan2(fb[oRE + 3] - fb[oRE + 1], fb[oRE] + fb[oRE + 4])
-        g0 += lam * (fb[oXo] + rx - fb[opE])
-        g1 += lam * (fb[oXo + 1] + ry - fb[opE + 1])
-        g2 += lam * (fb[oXo + 2] + fr[o_r + 2] - fb[opE + 2])
-        g3 += lam * _wrap(fb[oXo + 3] + fb[lay[F_GRASP_YAW, 0] + i] - yaw)
-        dg0 += lam * ((fb[oVo] - ry * bd) - Jz0)
-        dg1 += lam * ((fb[oVo + 1] + rx * bd) - Jz1)
-        dg2 += lam * (fb[oVo + 2] - Jz2)
+        yaw = np.arctan2(R3 - R1, R0 + R4)
+        g0 += lam * (X0 + rx - pE0)
+        g1 += lam * (X1 + ry - pE1)
+        g2 += lam * (X2 + rz - pE2)
+        g3 += lam * _wrap(X3 + gyaw - yaw)
+        dg0 += lam * ((Vo0 - ry * bd) - Jz0)
+        dg1 += lam * ((Vo1 + rx * bd) - Jz1)
+        dg2 += lam * (Vo2 - Jz2)
         dg3 += lam * (bd - Jz3)
-    os_ = lay[R_S, 0] + 4 * i
     fr[os_], fr[os_ + 1], fr[os_ + 2], fr[os_ + 3] = g0 - Jz0, g1 - Jz1, g2 - Jz2, g3 - Jz3
     return g0, g1, g2, g3, dg0, dg1, dg2, dg3
 
@@ -1554,21 +1586,30 @@ def controller_advance(
         _regress(lay, fb, fr, theta, b, ib[obr + b], grav, adapt, use_K)
         # assignment, not a product: a robot not commanded may carry NaN
         frozen = adapt and not nominal and ib[ofz + b] != 0
+        base = N_PARAMETERS * b
+        if frozen:
+            for a in range(N_PARAMETERS):
+                fr[oSt + base + a] = 0.0
         for a in range(N_PARAMETERS):
-            k = N_PARAMETERS * b + a
-            if frozen:
-                fr[oSt + k] = 0.0
-            th = theta[b, a]
-            fr[oused + k] = th
-            if update:
+            fr[oused + base + a] = theta[b, a]
+        if update:
+            # the body's 13 updates without a branch per element (one finiteness check per
+            # body after them); a non-finite entry puts bodies 0..b back from theta_used
+            finite = True
+            for a in range(N_PARAMETERS):
+                k = base + a
                 sv = fr[oSt + k]
-                if not np.isfinite(sv):
-                    for kk in range(k):
-                        theta[kk // N_PARAMETERS, kk % N_PARAMETERS] = fr[oused + kk]
-                    ib[lay[I_INFO, 0]] = k
-                    return NOT_FINITE
-                v = th + dt * fb[orho + k] * sv
+                finite &= np.isfinite(sv)
+                v = fr[oused + k] + dt * fb[orho + k] * sv
                 theta[b, a] = min(max(v, fb[olo + k]), fb[oup + k])
+            if not finite:
+                bad = base
+                while np.isfinite(fr[oSt + bad]):
+                    bad += 1
+                for kk in range(base + N_PARAMETERS):
+                    theta[kk // N_PARAMETERS, kk % N_PARAMETERS] = fr[oused + kk]
+                ib[lay[I_INFO, 0]] = bad
+                return NOT_FINITE
     if worst >= 0:
         ib[lay[I_INFO, 0]] = worst
         return SINGULAR
