@@ -16,13 +16,15 @@ so single calls from Python say little): µs per VDC step of ``controller_advanc
 times from an ``@njit`` loop on the paper controller's packed buffers, wall and CPU time (CPU
 time is the steadier figure on a shared machine), N = 2..64, with the ``a + b·N`` least-squares
 fit and its R²; and the controller kernels' cold compile (a child process with an empty
-NUMBA_CACHE_DIR: the first ``controller_advance`` call), wall and CPU seconds.
+NUMBA_CACHE_DIR: the first ``controller_advance`` call), wall and CPU seconds; and the ms of
+one ``pack_vdc`` (the compiled step's per-run set-up) at N = 2.
 ``--baseline-kernels FILE`` times another version of ``comanip/control/_kernels.py`` (e.g.
 main's, copied to /tmp: ``git show main:src/comanip/control/_kernels.py > /tmp/k/old_k.py``)
 side by side in the same run, imported from that file as a module, with its own packing.
-``--kernel-only`` prints the in-kernel figures alone. With a baseline, both versions are also
-timed interleaved (the minimum over rounds that alternate them: CPU time, the figure to
-compare on a loaded machine).
+``--kernel-only`` prints the in-kernel figures alone; ``--refcounts`` the NRT_incref call
+sites left per kernel function (this tree and the baseline), from inspect_llvm. With a
+baseline, both versions are also timed interleaved (the minimum over rounds that alternate
+them: CPU time, the figure to compare on a loaded machine).
 
 The measurement is a consistent state at rest on the start pose with small random velocities;
 the step's cost does not depend on the values. Not a test: run
@@ -190,6 +192,28 @@ def packed_paper(kernels: ModuleType, n: int) -> tuple[Any, Any, Any]:
     return p, c._theta_hat.copy(), np.zeros((n, 4))
 
 
+def pack_ms(kernels: ModuleType, n: int) -> float:
+    """Best-of-REPEATS ms of one ``kernels.pack_vdc`` of the paper controller on system(n) (the
+    controller's per-run set-up of its compiled step)."""
+    from comanip.control import make_controller
+    from comanip.trajectories import brahmi2013_trajectory
+
+    robots, payload, _ = system(n)
+    c: Any = make_controller("paper", robots, payload, brahmi2013_trajectory())
+
+    def pack() -> None:
+        kernels.pack_vdc(
+            c.robots, p_grasp=c._p_grasp, grasp_yaw=c._grasp_yaw, alpha=c._alpha,
+            theta_row=np.array(c._offsets, dtype=np.int64), lam=c.lam, gravity=c.gravity,
+            max_condition=c.max_condition, period=c._period, adapt=c.adapt, gamma=c._Gamma,
+            K_diag=c._K_diag, damping=None, f_int=c.f_int,
+            internal_gain=c._internal_force_gain, rho=c._rho, lower=c._bounds.lower,
+            upper=c._bounds.upper,
+        )  # fmt: skip
+
+    return best_us_per_call(pack) / 1e3
+
+
 def advance_loop(kernels: ModuleType) -> Any:
     """An ``@njit`` loop calling ``kernels.controller_advance`` n times."""
     from numba import njit
@@ -307,12 +331,63 @@ def kernel_report(sizes: tuple[int, ...], baseline: str | None) -> None:
                 print(f"  {what}: a + b N with a = {a:.2f} µs, b = {b:.3f} µs, R² = {r2:.4f}")
     if baseline is not None:
         interleaved(sizes, versions)
+    print("pack_vdc (paper, N = 2), ms, best of", REPEATS)
+    for label, path in versions:
+        ms = pack_ms(kernel_module(path), 2)
+        print(f"  {label}: {ms:.3f} ms (load average {os.getloadavg()[0]:.2f})")
     print("controller kernels' cold compile (child, empty NUMBA_CACHE_DIR, first call):")
     for label, path in versions:
         wall, cpu = cold_compile(path)
         print(
             f"  {label}: {wall:.1f} s wall, {cpu:.1f} s CPU (load average {os.getloadavg()[0]:.2f})"
         )
+
+
+REFCOUNTS = """
+import collections, json, re, sys
+sys.path.insert(0, {bench!r})
+from bench_controller import kernel_module, packed_paper
+kernels = kernel_module({path!r})
+p, theta, f_internal = packed_paper(kernels, 2)
+kernels.controller_advance(p.layout, p.ib, p.fb, p.frame_buffers[0], theta, f_internal)
+ir = kernels.controller_advance.inspect_llvm(kernels.controller_advance.signatures[0])
+
+def name(symbol):  # the last length-prefixed part of a mangled numba name
+    parts, i = [], 3
+    while i < len(symbol) and symbol[i].isdigit():
+        j = i
+        while symbol[j].isdigit():
+            j += 1
+        parts.append(symbol[j : j + int(symbol[i:j])])
+        i = j + int(symbol[i:j])
+    return parts[-1] if parts else symbol
+
+count, current = collections.Counter(), None
+for line in ir.splitlines():
+    m = re.match(r'define .*@"?(_ZN[^"( ]+)', line)
+    if m:
+        current = name(m.group(1))
+    elif line.startswith("}}"):
+        current = None
+    elif current and "@NRT_incref" in line:
+        count[current] += 1
+print(json.dumps(count))
+"""
+
+
+def refcounts(path: str | None) -> dict[str, int]:
+    """NRT_incref call sites per function of controller_advance's optimized LLVM IR (a child
+    with an empty NUMBA_CACHE_DIR: numba inspects freshly compiled code only). Each is an
+    atomic call per execution of the function (a pair with its decref): what numba's
+    refcount pruning left, e.g. for an array argument whose last use is inside a branch."""
+    code = REFCOUNTS.format(bench=str(Path(__file__).parent), path=path)
+    with tempfile.TemporaryDirectory() as empty:
+        proc = subprocess.run(
+            [sys.executable, "-c", code], env=dict(os.environ, NUMBA_CACHE_DIR=empty),
+            check=True, capture_output=True, text=True,
+        )  # fmt: skip
+    counts: dict[str, int] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return counts
 
 
 def numpy_times(src: str, sizes: tuple[int, ...]) -> dict[str, dict[str, float]]:
@@ -336,8 +411,16 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print the step times as JSON only")
     parser.add_argument("--baseline-kernels", help="another control/_kernels.py to time beside")
     parser.add_argument("--kernel-only", action="store_true", help="the in-kernel figures only")
+    parser.add_argument(
+        "--refcounts", action="store_true", help="NRT_incref sites per kernel function only"
+    )
     args = parser.parse_args()
     sizes = tuple(args.sizes)
+    if args.refcounts:
+        for label, path in [("this tree", None), ("baseline", args.baseline_kernels)]:
+            if label == "this tree" or path is not None:
+                print(f"{label}: NRT_incref call sites per function: {refcounts(path)}")
+        return
     if args.json:
         print(json.dumps(step_times(sizes)))
         return
