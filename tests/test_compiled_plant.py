@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from comanip.compiled import CompiledPlant
-from comanip.errors import ConfigError, ModelError, SingularityError
+from comanip.errors import ConfigError, SingularityError
 from comanip.payload import Grasp, Payload, brahmi2013_payload, circular_grasps, grasp_velocities
 from comanip.plant import Plant
 from comanip.rigid_body import RigidBodyInertia
@@ -182,10 +182,12 @@ def test_steps_equal_pinocchio_for_both_integrators():
         cpl.step(s, tau, 0.0)
 
 
-def test_refuses_6dof_payload_and_bad_options():
+def test_6dof_payload_builds_the_6dof_plant_and_bad_options_are_refused():
+    from comanip.compiled.plant import CompiledSixDofPlant
+
     p6 = Payload(brahmi2013_payload().inertia, brahmi2013_payload().grasps, 6)
-    with pytest.raises(ModelError, match="task_dim"):
-        CompiledPlant(reference_robots(), p6)
+    assert type(CompiledPlant(reference_robots(), p6)) is CompiledSixDofPlant
+    assert type(CompiledPlant(reference_robots(), payload=p6)) is CompiledSixDofPlant
     with pytest.raises(ConfigError, match="robots"):
         CompiledPlant(reference_robots()[:1], brahmi2013_payload())
     with pytest.raises(ConfigError, match="singularity_tolerance"):

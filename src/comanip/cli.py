@@ -173,7 +173,7 @@ def _parser() -> _Parser:
         dest="plant",
         choices=("compiled", "pinocchio", "mujoco"),
         help="physics engine (backend) of the plant, sets plant.engine (default: the "
-        "scenario's; compiled for a 4-DoF payload, pinocchio for a 6-DoF one)",
+        "scenario's, compiled by default)",
     )
     run.add_argument(
         "--out", metavar="DIR", help="output directory (default: results/<scenario name>)"
@@ -205,7 +205,7 @@ def _parser() -> _Parser:
         dest="plant",
         choices=("compiled", "pinocchio", "mujoco"),
         help="physics engine (backend) of the plant, sets plant.engine (default: the "
-        "scenario's; compiled for a 4-DoF payload, pinocchio for a 6-DoF one)",
+        "scenario's, compiled by default)",
     )
     cmp_.add_argument(
         "--controllers",

@@ -419,8 +419,9 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     potential energy of robot i at the flat state y, into W.rob[i] (M_r), W.jac[i] (J, b_r) and
     W.vec[i] (J̇ζ, pose, potential energy): :func:`_robot_terms`."""
     _robot_terms(
-        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, y.reshape((1, y.shape[0])), 0
-    )
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, y.reshape((1, y.shape[0])), 0,
+        W.jac.shape[1] > 5,
+    )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -435,10 +436,17 @@ def _robot_terms(
     i: int,
     ys: np.ndarray,
     yr: int,
+    six: bool,
 ) -> None:  # pragma: no cover - compiled
     """Reduced dynamics (M_r, b_r of eq. (1)), task Jacobian J, drift J̇ζ, grasp pose and
     potential energy of robot i at the flat state ys[yr], into W.rob[i] (M_r), W.jac[i] (J,
     b_r) and W.vec[i] (J̇ζ, pose, potential energy) (recursions: module docstring).
+
+    ``six`` (the 6-DoF payload's workspace, :data:`K6`) adds the angular rows ω_x, ω_y of J
+    (jac rows 5, 6: the arm columns' axes, 0 for prismatic joints and the platform's columns,
+    rotated by R_z(θ)), their drift (vec[i, 0, 4:6]: the last body's α, rotated) and the grasp
+    frame's world rotation R_E (row by row in vec[i, 5, 0:6], vec[i, 6, 0:3]); the 4-DoF
+    callers pass a literal False, so their code is unchanged.
 
     The recursions run in the platform's axes (positions relative to O_p): M_r and b_r do
     not depend on θ (gravity is along the axis of θ), so the platform's body needs no
@@ -666,6 +674,11 @@ def _robot_terms(
     J[i, 1, 1] = c * ex - s * ey
     J[i, 2, 1] = 0.0
     J[i, 3, 1] = 1.0
+    if six:
+        J[i, 5, 0] = 0.0
+        J[i, 6, 0] = 0.0
+        J[i, 5, 1] = 0.0
+        J[i, 6, 1] = 0.0
     for k in range(1, nb):
         jj = k + 1
         ax = bd[k, B_AX]
@@ -681,11 +694,17 @@ def _robot_terms(
             J[i, 1, jj] = s * jx + c * jy
             J[i, 2, jj] = ax * ry - ay * rx
             J[i, 3, jj] = az
+            if six:
+                J[i, 5, jj] = c * ax - s * ay
+                J[i, 6, jj] = s * ax + c * ay
         else:
             J[i, 0, jj] = c * ax - s * ay
             J[i, 1, jj] = s * ax + c * ay
             J[i, 2, jj] = az
             J[i, 3, jj] = 0.0
+            if six:
+                J[i, 5, jj] = 0.0
+                J[i, 6, jj] = 0.0
     # J̇ζ: the acceleration of E's origin at ζ̇ = 0, and α_z
     ux = wy * dz - wz * dy
     uy = wz * dx - wx * dz
@@ -701,6 +720,19 @@ def _robot_terms(
     vec[i, 1, 1] = gy
     vec[i, 1, 2] = gz
     vec[i, 1, 3] = psi
+    if six:
+        vec[i, 0, 4] = c * lx - s * ly
+        vec[i, 0, 5] = s * lx + c * ly
+        # R_E = R_z(θ) R R_tip (R: the last body's rotation in the platform's axes)
+        for b in range(3):
+            t0 = rows[i, base_t, b]
+            t1 = rows[i, base_t + 1, b]
+            t2 = rows[i, base_t + 2, b]
+            m0 = R00 * t0 + R01 * t1 + R02 * t2
+            m1 = R10 * t0 + R11 * t1 + R12 * t2
+            vec[i, 5, b] = c * m0 - s * m1
+            vec[i, 5, 3 + b] = s * m0 + c * m1
+            vec[i, 6, b] = R20 * t0 + R21 * t1 + R22 * t2
 
 
 @njit(cache=True, error_model="numpy")
@@ -1005,7 +1037,7 @@ def _evaluate(
     for i in range(N):
         if status != OK:
             continue
-        _robot_terms(ints, rows, pay, bd, rob, jac, vec, i, ys, yr)
+        _robot_terms(ints, rows, pay, bd, rob, jac, vec, i, ys, yr, False)
         n = ints[i, 0]
         nd = n + 2
         o = ints[i, 1]
@@ -1310,71 +1342,85 @@ def _dense_fallback(
 ) -> float:  # pragma: no cover - compiled
     """Solve for the wrenches of the robots in S[:n_s] (not eliminable on their own) and the
     payload acceleration: ``(A_S + W_Sᵀ K⁻¹ W_S) f_S = c_S − W_Sᵀ K⁻¹ r``, then
-    ``a = K⁻¹ (r + W_S f_S)``, with K in mat[N, 0:4], r in G[0], A_i in mat[i, 0:4], c_i and
-    r_i in vec[i, 2:4]. Writes F rows of S and a (G[1]); returns the reciprocal condition
-    number of the Jacobi-scaled system (0 when it is not positive definite; then F and a are
-    not written). Allocates: it runs only at the instants an arm is at its own singularity."""
-    m = K * n_s
+    ``a = K⁻¹ (r + W_S f_S)``, with K in mat[N, 0:k], r in G[0], A_i in mat[i, 0:k], c_i and
+    r_i in vec[i, 2:4]; k = mat.shape[2] is the task dimension (4, or 6 for the 6-DoF
+    payload's ``W_i = [[I, 0], [S(r_i), I]]``). Writes F rows of S and a (G[1]); returns the
+    reciprocal condition number of the Jacobi-scaled system (0 when it is not positive
+    definite; then F and a are not written). Allocates: it runs only at the instants an arm is
+    at its own singularity."""
+    k = mat.shape[2]
+    m = k * n_s
     N = mat.shape[0] - 1
     kr0 = G[0]
-    # K's factor in mat[N, 4:8], then K⁻¹ column by column
-    for a in range(K):
-        for b in range(K):
-            mat[N, K + a, b] = mat[N, a, b]
-    _chol(mat, N, K, K)
-    Kinv = np.zeros((K, K))
-    for b in range(K):
+    # K's factor in mat[N, k:2k], then K⁻¹ column by column
+    for a in range(k):
+        for b in range(k):
+            mat[N, k + a, b] = mat[N, a, b]
+    _chol(mat, N, k, k)
+    Kinv = np.zeros((k, k))
+    for b in range(k):
         Kinv[b, b] = 1.0
-        _chol_solve(mat, N, K, K, Kinv, b)  # row b of the symmetric K⁻¹
-    # Wt (m × 4): the stacked W_iᵀ of S
-    Wt = np.zeros((m, K))
+        _chol_solve(mat, N, k, k, Kinv, b)  # row b of the symmetric K⁻¹
+    # Wt (m × k): the stacked W_iᵀ of S
+    Wt = np.zeros((m, k))
     for s in range(n_s):
         i = S[s]
-        for a in range(K):
-            Wt[K * s + a, a] = 1.0
-        Wt[K * s + 0, 3] = -vec[i, 3, 1]
-        Wt[K * s + 1, 3] = vec[i, 3, 0]
-    WK = np.zeros((m, K))
+        for a in range(k):
+            Wt[k * s + a, a] = 1.0
+        if k == K:
+            Wt[k * s + 0, 3] = -vec[i, 3, 1]
+            Wt[k * s + 1, 3] = vec[i, 3, 0]
+        else:  # W_iᵀ = [[I, S(r_i)ᵀ], [0, I]]: W_iᵀ V = (v + ω × r_i, ω)
+            rx = vec[i, 3, 0]
+            ry = vec[i, 3, 1]
+            rz = vec[i, 3, 2]
+            Wt[k * s + 0, 4] = rz
+            Wt[k * s + 0, 5] = -ry
+            Wt[k * s + 1, 3] = -rz
+            Wt[k * s + 1, 5] = rx
+            Wt[k * s + 2, 3] = ry
+            Wt[k * s + 2, 4] = -rx
+    WK = np.zeros((m, k))
     for a in range(m):
-        for b in range(K):
-            for k in range(K):
-                WK[a, b] += Wt[a, k] * Kinv[k, b]
+        for b in range(k):
+            for c in range(k):
+                WK[a, b] += Wt[a, c] * Kinv[c, b]
     # the system in H[0, :m], its inverse in H[0, m:2m] (layout of _spd_inverse_rcond)
     H = np.zeros((1, 3 * m + 1, m))
     for a in range(m):
         for b in range(m):
-            for k in range(K):
-                H[0, a, b] += WK[a, k] * Wt[b, k]
+            for c in range(k):
+                H[0, a, b] += WK[a, c] * Wt[b, c]
     rhs = np.empty(m)
     for s in range(n_s):
         i = S[s]
-        for a in range(K):
-            for b in range(K):
-                H[0, K * s + a, K * s + b] += mat[i, a, b]
+        for a in range(k):
+            for b in range(k):
+                H[0, k * s + a, k * s + b] += mat[i, a, b]
             val = vec[i, 2, a]
-            for k in range(K):
-                val -= WK[K * s + a, k] * kr0[k]
-            rhs[K * s + a] = val
+            for c in range(k):
+                val -= WK[k * s + a, c] * kr0[c]
+            rhs[k * s + a] = val
     for a in range(m):
         H[0, 3 * m, a] = H[0, a, a]
     rc = _spd_inverse_rcond(H, 0, m)
     if rc >= tol:
-        rr = np.empty(K)
-        for a in range(K):
+        rr = np.empty(k)
+        for a in range(k):
             rr[a] = kr0[a]
         for s in range(n_s):
             i = S[s]
-            for a in range(K):
+            for a in range(k):
                 val = 0.0
                 for b in range(m):
-                    val += H[0, m + K * s + a, b] * rhs[b]
+                    val += H[0, m + k * s + a, b] * rhs[b]
                 F[i, a] = val
-            for a in range(K):
-                for b in range(K):
-                    rr[a] += Wt[K * s + b, a] * F[i, b]
-        for a in range(K):
+            for a in range(k):
+                for b in range(k):
+                    rr[a] += Wt[k * s + b, a] * F[i, b]
+        for a in range(k):
             val = 0.0
-            for b in range(K):
+            for b in range(k):
                 val += Kinv[a, b] * rr[b]
             G[1, a] = val
     return rc

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comanip.compiled import _kernels as kern
+from comanip.compiled import _sixdof as kern6
 from comanip.errors import ConfigError, DimensionError, ModelError, SingularityError
 from comanip.payload import Payload
 from comanip.plant_types import (
@@ -42,13 +44,14 @@ def build_params(
     baumgarte: tuple[float, float],
     singularity_tolerance: float,
 ) -> tuple[kern.Params, int]:
-    """The flat parameter arrays of the kernels (layout: :class:`_kernels.Params`) from the
-    frozen descriptions, and the size of the flat state ``y = [q_1, ζ_1, ..., q_N, ζ_N, X_o,
-    V_o]``."""
+    """The flat parameter arrays of the kernels (layout: :class:`_kernels.Params`; for a 6-DoF
+    payload :mod:`comanip.compiled._sixdof`'s) from the frozen descriptions, and the size of
+    the flat state ``y = [q_1, ζ_1, ..., q_N, ζ_N, X_o, V_o]``."""
+    six = payload.task_dim == 6
     N = len(robots)
     nmax = max(r.n_joints for r in robots)
     ints = np.zeros((N, 2 + nmax), dtype=np.int64)
-    rows = np.zeros((N, 10 * nmax + 13, 3))
+    rows = np.zeros((N, 10 * nmax + (16 if six else 13), 3))
     base_b = 5 * nmax
     base_t = 10 * nmax + 5
     o = 0
@@ -74,8 +77,18 @@ def build_params(
         rows[i, base_t + 4 : base_t + 6, :2] = r.platform.wheel_map()
         rows[i, base_t + 6] = payload.grasps[i].position
         rows[i, base_t + 7, 0] = payload.grasps[i].yaw
+        if six:
+            rows[i, base_t + 8 : base_t + 11] = payload.grasps[i].rotation
     m = payload.inertia.mass
     alpha, beta = baumgarte
+    if six:
+        I_c = np.array(payload.inertia.inertia, dtype=float)
+        glob = np.zeros(kern6.G_I + 18)
+        glob[0] = m
+        glob[8:12] = (gravity, alpha, beta, singularity_tolerance)
+        glob[kern6.G_I : kern6.G_I + 9] = I_c.ravel()
+        glob[kern6.G_I + 9 :] = np.linalg.inv(I_c).ravel()
+        return kern.Params(ints, rows, glob), o + kern6.POSE + kern6.K6
     i_zz = payload.inertia.inertia[2, 2]
     glob = np.array(
         [m, m, m, i_zz, 0.0, 0.0, m * gravity, 0.0, gravity, alpha, beta, singularity_tolerance]
@@ -83,9 +96,23 @@ def build_params(
     return kern.Params(ints, rows, glob), o + 2 * _K
 
 
-def _workspace(N: int, nmax: int, size: int) -> kern.Workspace:
-    """Scratch arrays (layout: :class:`_kernels.Workspace`)."""
+def _workspace(N: int, nmax: int, size: int, task_dim: int = _K) -> kern.Workspace:
+    """Scratch arrays (layout: :class:`_kernels.Workspace`, for k = 6
+    :mod:`comanip.compiled._sixdof`'s)."""
     nd = nmax + 2
+    if task_dim == 6:
+        k = kern6.K6
+        return kern.Workspace(
+            body=np.zeros((nd, kern.NBF)),
+            rob=np.zeros((N, nd, nd + k + 2)),
+            jac=np.zeros((N, 7, nd)),
+            vec=np.zeros((N, 7, k)),
+            mat=np.zeros((N + 1, 3 * k + 1, k)),
+            glob=np.zeros((2, k)),
+            S=np.zeros(N, dtype=np.int64),
+            stages=np.zeros((6, size)),
+            aux=np.zeros((2, N, k)),
+        )
     return kern.Workspace(
         body=np.zeros((nd, kern.NBF)),
         rob=np.zeros((N, nd, nd + 6)),
@@ -122,13 +149,22 @@ class CompiledPlant:
         condition number of the Jacobi-scaled system this plant factorises (module docstring of
         :mod:`comanip.compiled`).
 
+    A payload with ``task_dim = 6`` builds a :class:`CompiledSixDofPlant` (as
+    :class:`comanip.plant.Plant` builds a :class:`comanip.plant.SixDofPlant`).
+
     Raises
     ------
-    ModelError
-        If ``payload.task_dim`` is 6 (not implemented yet).
     ConfigError
         If the number of robots differs from the number of grasps or an option is out of range.
     """
+
+    def __new__(cls, *args: Any, **options: Any) -> CompiledPlant:
+        """``CompiledPlant(robots, payload)`` with ``payload.task_dim == 6`` builds a
+        :class:`CompiledSixDofPlant`."""
+        payload = args[1] if len(args) > 1 else options.get("payload")
+        if cls is CompiledPlant and getattr(payload, "task_dim", 4) == 6:
+            cls = CompiledSixDofPlant
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -140,11 +176,8 @@ class CompiledPlant:
         singularity_tolerance: float = DEFAULT_SINGULARITY_TOLERANCE,
     ) -> None:
         robots = tuple(robots)
-        if payload.task_dim != 4:
-            raise ModelError(
-                f"payload.task_dim = {payload.task_dim}: the compiled plant implements only the "
-                "4-DoF task (x, y, z, yaw); the 6-DoF payload is not available"
-            )
+        if payload.task_dim not in (4, 6):
+            raise ModelError(f"payload.task_dim must be 4 or 6, got {payload.task_dim}")
         if len(robots) != payload.n_grasps:
             raise ConfigError(
                 f"robots: {len(robots)} given but the payload has {payload.n_grasps} grasps; "
@@ -169,18 +202,23 @@ class CompiledPlant:
             robots, payload, self.gravity, self.baumgarte, self.singularity_tolerance
         )
         self._nmax = max(r.n_dof for r in robots)
-        self._work = _workspace(self.n_robots, self._nmax - 2, self._size)
+        self._k = payload.task_dim  # task rows per grasp (the wrench size)
+        self._px = payload.pose_size  # numbers of X_o
+        self._work = _workspace(self.n_robots, self._nmax - 2, self._size, self._k)
+        six = self._k == 6
+        self._evaluate_kernel: Any = kern6.evaluate6 if six else kern.evaluate
+        self._step_kernel: Any = kern6.step6 if six else kern.step
         self._nq = tuple(r.nq for r in robots)
         self._nd = tuple(r.n_dof for r in robots)
         self._offsets = tuple(int(o) for o in self._params.ints[:, 1])
         self._wheel = np.array([r.platform.wheel_map() for r in robots])
         self._grasp = np.array([[*g.position, g.yaw] for g in payload.grasps])
-        self._o_payload = self._size - 2 * _K
+        self._o_payload = self._size - self._px - self._k
         m = payload.inertia.mass
         self._M_o = np.array([m, m, m, payload.inertia.inertia[2, 2]])
         self._U = np.zeros((self.n_robots, self._nmax))
         self._att_cache: dict[tuple[bool, ...], NDArray[np.int64]] = {}
-        self._F = np.zeros((self.n_robots, _K))
+        self._F = np.zeros((self.n_robots, self._k))
 
     # ------------------------------------------------------------------ construction
     def initial_state(
@@ -211,8 +249,8 @@ class CompiledPlant:
                 _as_array(zi, (n,), f"zeta[{i}]")
                 for i, (zi, n) in enumerate(zip(zeta, self._nd, strict=True))
             )
-        X = _as_array(X_o, (_K,), "X_o")
-        V = np.zeros(_K) if V_o is None else _as_array(V_o, (_K,), "V_o")
+        X = self._checked_pose(_as_array(X_o, (self._px,), "X_o"))
+        V = np.zeros(self._k) if V_o is None else _as_array(V_o, (self._k,), "V_o")
         if attached is None:
             att = (True,) * N
         else:
@@ -226,13 +264,13 @@ class CompiledPlant:
             y[o : o + nq] = qi
             y[o + nq : o + nq + len(zi)] = zi
         p = self._o_payload
-        y[p : p + _K] = X
-        y[p + _K :] = V
+        y[p : p + self._px] = X
+        y[p + self._px :] = V
         state = self._unpack(float(t), y, att)
         if tolerance is not None:
             res = self.grasp_residual(state)
             for i in range(N):
-                err = max(float(np.linalg.norm(res[i, :3])), abs(float(res[i, 3])))
+                err = self._residual_size(res[i])
                 if att[i] and err > tolerance:
                     raise ConfigError(
                         f"initial_state: grasp {i} is attached but robot {self.robots[i].name!r}"
@@ -240,6 +278,15 @@ class CompiledPlant:
                         f"{tolerance:g} (assemble the robots on the object first)"
                     )
         return state
+
+    def _checked_pose(self, X: FloatArray) -> FloatArray:
+        """The object pose X_o as given (4-DoF: any finite (x, y, z, yaw))."""
+        return X
+
+    @staticmethod
+    def _residual_size(res: FloatArray) -> float:
+        """The size of one grasp residual row: position error (m) or yaw error (rad)."""
+        return max(float(np.linalg.norm(res[:3])), abs(float(res[3])))
 
     def with_payload_inertia(self, inertia: RigidBodyInertia) -> CompiledPlant:
         """A new plant with the same robots and options and the object's inertia replaced."""
@@ -277,7 +324,8 @@ class CompiledPlant:
             qs.append(y[o : o + nq])
             zs.append(y[o + nq : o + nq + n])
         p = self._o_payload
-        return PlantState(t, tuple(qs), tuple(zs), y[p : p + _K], y[p + _K :], attached)
+        px = self._px
+        return PlantState(t, tuple(qs), tuple(zs), y[p : p + px], y[p + px :], attached)
 
     def _pack(self, state: PlantState) -> FloatArray:
         N = self.n_robots
@@ -297,13 +345,14 @@ class CompiledPlant:
             y[o : o + nq] = qi
             y[o + nq : o + nq + n] = zi
         p = self._o_payload
-        if np.shape(state.X_o) != (_K,) or np.shape(state.V_o) != (_K,):
+        px, k = self._px, self._k
+        if np.shape(state.X_o) != (px,) or np.shape(state.V_o) != (k,):
             raise DimensionError(
-                f"state.X_o and state.V_o must have shape ({_K},), got "
+                f"state.X_o and state.V_o must have shapes ({px},) and ({k},), got "
                 f"{np.shape(state.X_o)}, {np.shape(state.V_o)}"
             )
-        y[p : p + _K] = state.X_o
-        y[p + _K :] = state.V_o
+        y[p : p + px] = state.X_o
+        y[p + px :] = state.V_o
         return y
 
     def _inputs(self, tau: Sequence[ArrayLike]) -> FloatArray:
@@ -357,8 +406,8 @@ class CompiledPlant:
         self, t: float, y: FloatArray, U: FloatArray, att: tuple[bool, ...]
     ) -> tuple[FloatArray, FloatArray]:
         dy = np.empty(self._size)
-        F = np.zeros((self.n_robots, _K))
-        status, info = kern.evaluate(
+        F = np.zeros((self.n_robots, self._k))
+        status, info = self._evaluate_kernel(
             self._params, self._work, y, U, self._att(att), dy, F, self._work.aux[1]
         )
         if status != kern.OK:
@@ -380,10 +429,10 @@ class CompiledPlant:
             for o, nq, n in zip(self._offsets, self._nq, self._nd, strict=True)
         )
         p = self._o_payload
-        return PlantAccelerations(dz, dy[p + _K :].copy(), F)
+        return PlantAccelerations(dz, dy[p + self._px :].copy(), F)
 
     def grasp_wrenches(self, state: PlantState, tau: Sequence[ArrayLike]) -> FloatArray:
-        """The grasp wrenches (N, 4) at ``state`` under ``tau``."""
+        """The grasp wrenches (N, k) at ``state`` under ``tau`` (k = payload.task_dim)."""
         return self.forward_dynamics(state, tau).grasp_wrenches
 
     def step(
@@ -395,7 +444,7 @@ class CompiledPlant:
     def step_with_wrenches(
         self, state: PlantState, tau: Sequence[ArrayLike], dt: float, method: str = "rk4"
     ) -> tuple[PlantState, FloatArray]:
-        """:meth:`step`, also returning the grasp wrenches at the START of the step (N, 4)."""
+        """:meth:`step`, also returning the grasp wrenches at the START of the step (N, k)."""
         if not (np.isfinite(dt) and dt > 0.0):
             raise ConfigError(f"dt must be > 0 and finite, got {dt}")
         code = _METHODS.get(method)
@@ -404,8 +453,8 @@ class CompiledPlant:
         y = self._pack(state)
         U = self._inputs(tau)
         y_new = np.empty(self._size)
-        F0 = np.zeros((self.n_robots, _K))
-        status, stage, info = kern.step(
+        F0 = np.zeros((self.n_robots, self._k))
+        status, stage, info = self._step_kernel(
             self._params, self._work, y, U, self._att(state.attached), float(dt), code, y_new, F0
         )
         if status != kern.OK:
@@ -563,7 +612,7 @@ class CompiledPlant:
         att[k] = True
         new = replace(state, attached=tuple(att))
         res = self.grasp_residual(new)[k]
-        err = max(float(np.linalg.norm(res[:3])), abs(float(res[3])))
+        err = self._residual_size(res)
         if not err <= tolerance:
             raise ConfigError(
                 f"attach: robot {self.robots[k].name!r}'s grasp frame is {err:.3g} "
@@ -589,11 +638,11 @@ class CompiledPlant:
         for o, nq, n in zip(self._offsets, self._nq, self._nd, strict=True):
             y0[o + nq : o + nq + n] = 0.0
         p = self._o_payload
-        y0[p + _K :] = 0.0
+        y0[p + self._px :] = 0.0
         dy = np.empty(self._size)
-        F = np.zeros((self.n_robots, _K))
+        F = np.zeros((self.n_robots, self._k))
         U = np.zeros((self.n_robots, self._nmax))
-        status, info = kern.evaluate(
+        status, info = self._evaluate_kernel(
             impulse._params, impulse._work, y0, U, self._att(state.attached), dy, F, -err
         )
         if status != kern.OK:
@@ -601,7 +650,7 @@ class CompiledPlant:
         out = y.copy()
         for o, nq, n in zip(self._offsets, self._nq, self._nd, strict=True):
             out[o + nq : o + nq + n] += dy[o + nq : o + nq + n]
-        out[p + _K :] += dy[p + _K :]
+        out[p + self._px :] += dy[p + self._px :]
         return self._unpack(state.t, out, state.attached)
 
     def _impulse_plant(self) -> CompiledPlant:
@@ -629,3 +678,106 @@ class CompiledPlant:
             V_o=np.array(state.V_o, dtype=float),
             grasp_wrenches=wrenches,
         )
+
+
+class CompiledSixDofPlant(CompiledPlant):
+    r"""The compiled plant with a free 6-DoF object held by rigid grasps (``payload.task_dim ==
+    6``): the model, state, integration (RKMK RK4 on SO(3)) and interface of
+    :class:`comanip.plant.SixDofPlant` (whose docstring defines eqs. (5), (6)), evaluated by
+    the kernels of :mod:`comanip.compiled._sixdof`; ``CompiledPlant(robots, payload)`` builds it
+    for such a payload.
+
+    Object state ``X_o = (p, R row by row)`` (12,), twist ``V_o = (v, ω)`` world-aligned (6,);
+    task rows, Jacobians and wrenches (N, 6) are linear first, world-aligned, at the grasp point.
+    It runs in the Python loop (:mod:`comanip.sim`; the fused loop takes the 4-DoF plant only).
+    """
+
+    _TASK_ROWS = np.array(kern6.TASK_ROW)
+    _DRIFT_COLS = np.array(kern6.DRIFT_COL)
+
+    def _checked_pose(self, X: FloatArray) -> FloatArray:
+        R = X[3:].reshape(3, 3)
+        orth = float(np.max(np.abs(R.T @ R - np.eye(3))))
+        if not (orth <= 1e-9 and np.linalg.det(R) > 0.0):
+            raise ConfigError(
+                "X_o[3:] must be a rotation matrix row by row (RᵀR = I to 1e-9, det R = +1), "
+                f"got max|RᵀR − I| = {orth:.3g}, det = {float(np.linalg.det(R)):.6g}"
+            )
+        return X
+
+    @staticmethod
+    def _residual_size(res: FloatArray) -> float:
+        """Position error (m) or rotation angle (rad) of one weld residual row."""
+        return max(float(np.linalg.norm(res[:3])), float(np.linalg.norm(res[3:])))
+
+    # ------------------------------------------------------------------ per-robot terms
+    def grasp_jacobian(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Grasp-frame Jacobian J_i (6, n_dof): world-aligned (v; ω) of the grasp frame per ζ."""
+        w = self._terms_of(i, q_i, None)
+        return np.array(w.jac[int(i)][self._TASK_ROWS, : self._nd[int(i)]], dtype=np.float64)
+
+    def grasp_drift(self, i: int, q_i: ArrayLike, zeta_i: ArrayLike) -> FloatArray:
+        """``J̇_i ζ_i`` (6,): the grasp frame's classical acceleration and ω̇ at ζ̇ = 0."""
+        return np.array(self._terms_of(i, q_i, zeta_i).vec[int(i), 0][self._DRIFT_COLS])
+
+    def grasp_pose(self, i: int, q_i: ArrayLike) -> FloatArray:
+        """Pose ``(x, y, z, R_WE row by row)`` (12,) of robot i's grasp frame (world)."""
+        v = self._terms_of(i, q_i, None).vec[int(i)]
+        return np.concatenate((v[1, :3], v[5], v[6, :3]))
+
+    def inverse_dynamics(
+        self, i: int, q_i: ArrayLike, zeta_i: ArrayLike, dzeta_i: ArrayLike, f_i: ArrayLike
+    ) -> FloatArray:
+        """Generalized forces ``u = M_r ζ̇ + b_r + J_iᵀ f_i`` with the 6-D grasp wrench f_i."""
+        k = self._robot(i)
+        dz = _as_array(dzeta_i, (self._nd[k],), "dzeta_i")
+        f = _as_array(f_i, (6,), "f_i")
+        w = self._terms_of(k, q_i, zeta_i)
+        n = self._nd[k]
+        J = w.jac[k][self._TASK_ROWS, :n]
+        return np.asarray(w.rob[k, :n, :n] @ dz + w.jac[k, 4, :n] + J.T @ f)
+
+    # ------------------------------------------------------------------ energy
+    def energy(self, state: PlantState) -> Energy:
+        """Kinetic ``½Σζᵀ M_r ζ + ½ m |v|² + ½ ωᵀ R I_c Rᵀ ω`` and potential energy."""
+        y = self._pack(state)
+        kern.all_robot_terms(self._params, self._work, y)
+        w = self._work
+        kin = 0.0
+        for i, (z, n) in enumerate(zip(state.zeta, self._nd, strict=True)):
+            zz = np.asarray(z, dtype=float)
+            kin += 0.5 * float(zz @ w.rob[i, :n, :n] @ zz)
+        X = np.asarray(state.X_o, dtype=float)
+        V = np.asarray(state.V_o, dtype=float)
+        R = X[3:].reshape(3, 3)
+        om = V[3:]
+        I_c = np.asarray(self.payload.inertia.inertia, dtype=float)
+        m = self.payload.inertia.mass
+        kin += 0.5 * m * float(V[:3] @ V[:3]) + 0.5 * float(om @ (R @ I_c @ R.T @ om))
+        pot = float(np.sum(w.vec[:, kern.V_POT, 0])) + m * self.gravity * float(X[2])
+        return Energy(kin, pot)
+
+    # ------------------------------------------------------------------ constraint reports
+    def grasp_residual(self, state: PlantState) -> FloatArray:
+        """(N, 6): ``(p_E − p_G, log(R_E R_Gᵀ))`` per attached grasp (world-aligned rotation
+        vector of the robot's grasp frame relative to the object's); zero rows when open."""
+        y = self._pack(state)
+        out = np.empty((self.n_robots, 6))
+        kern6.grasp_residuals6(self._params, self._work, y, self._att(state.attached), out)
+        return out
+
+    def grasp_velocity_error(self, state: PlantState) -> FloatArray:
+        """(N, 6): ``J_i ζ_i − W_iᵀ V_o`` per attached grasp, ``W_iᵀ V_o = (v + ω × r_i, ω)``."""
+        y = self._pack(state)
+        kern.all_robot_terms(self._params, self._work, y)
+        X = np.asarray(state.X_o, dtype=float)
+        V = np.asarray(state.V_o, dtype=float)
+        R = X[3:].reshape(3, 3)
+        err = np.zeros((self.n_robots, 6))
+        for i, n in enumerate(self._nd):
+            if state.attached[i]:
+                r = R @ np.asarray(self.payload.grasps[i].position, dtype=float)
+                vel = np.concatenate((V[:3] + np.cross(V[3:], r), V[3:]))
+                J = self._work.jac[i][self._TASK_ROWS, :n]
+                err[i] = J @ np.asarray(state.zeta[i], float) - vel
+        return err

@@ -1015,8 +1015,7 @@ class PlantSpec(Section):
         _doc(
             "physics engine (the backend): pinocchio (the reference: ideal rolling and grasps), "
             "compiled (the same model compiled with numba) or mujoco (friction wheels, weld "
-            "grasps; needs comanip[mujoco]); default: compiled for task_dim 4, pinocchio for "
-            "task_dim 6"
+            "grasps; needs comanip[mujoco])"
         ),
     ] = "compiled"
     gravity: Annotated[
@@ -1174,16 +1173,6 @@ class Scenario(Section):
             raise refuse(key, f"expected one grasp per robot ({n_robots}), got {pay.n_grasps}")
         _check_trajectory(self.trajectory, pay)
         _check_controller(self.controller, n_robots, pay.task_dim)
-        if pay.task_dim == 6 and self.plant.engine == "compiled":
-            if "engine" in self.plant.model_fields_set:
-                raise refuse(
-                    "plant.engine",
-                    "the compiled backend covers the 4-DoF task only; expected 'pinocchio' "
-                    "for payload.task_dim = 6, got 'compiled'",
-                )
-            # The default backend is the compiled one where it covers the scenario and the
-            # Pinocchio reference elsewhere; the resolved scenario records which.
-            object.__setattr__(self, "plant", self.plant.model_copy(update={"engine": "pinocchio"}))
         duration = self.scenario.duration
         for k, ev in enumerate(self.events):
             if ev.time > duration:
