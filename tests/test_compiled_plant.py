@@ -534,3 +534,285 @@ def test_compiled_plant_and_controllers_share_no_module():
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# ---------------------------------------------------------------------------- 6-DoF payload
+SIXDOF_BUILTINS = ("panda_quad", "tiago_pair", "ur5_pair")
+_SIX_CACHE: dict = {}
+
+
+def six_plants(name, **options):
+    """The Pinocchio plant of a 6-DoF built-in scenario, the compiled plant on the same robots
+    and payload, and the scenario's initial state."""
+    key = (name, tuple(sorted(options.items())))
+    if key not in _SIX_CACHE:
+        from comanip.scenario import build, load_scenario
+
+        built = build(load_scenario(name, ['plant.engine="pinocchio"']))
+        ref = built.plant
+        opts = {
+            "gravity": ref.gravity,
+            "baumgarte": ref.baumgarte,
+            "singularity_tolerance": ref.singularity_tolerance,
+        }
+        opts.update(options)
+        ref = Plant(ref.robots, ref.payload, **opts)
+        _SIX_CACHE[key] = (ref, CompiledPlant(ref.robots, ref.payload, **opts), built.initial_state)
+    return _SIX_CACHE[key]
+
+
+def random_rotation_matrix(rng, angle):
+    from comanip.plant import _so3_exp
+
+    return _so3_exp(rng.normal(size=3) * angle)
+
+
+def six_random_state(ref, start, rng, attached=None):
+    """Near the scenario's start: joints moved by ~0.3 rad, the object's pose moved (grasp
+    residuals of cm and 0.1 rad), random velocities."""
+    q = [np.array(qi) + rng.normal(size=len(qi)) * 0.3 for qi in start.q]
+    zeta = [rng.normal(size=len(zi)) * 0.5 for zi in start.zeta]
+    X = np.array(start.X_o)
+    X[:3] += rng.normal(size=3) * 0.02
+    X[3:] = (random_rotation_matrix(rng, 0.1) @ X[3:].reshape(3, 3)).ravel()
+    V = rng.normal(size=6) * 0.3
+    att = start.attached if attached is None else attached
+    return ref.initial_state(q, X, zeta, V, t=0.25, attached=att, tolerance=None)
+
+
+def mass_weighted_close(M, a, b, u_scale, rtol=1e-10):
+    """``‖M (a − b)‖∞ <= rtol · scale``: the accelerations' difference in the generalized
+    forces, where the mass matrix's conditioning does not amplify rounding."""
+    err = float(np.max(np.abs(M @ (np.asarray(a) - np.asarray(b)))))
+    assert err <= rtol * max(1.0, u_scale), (err, u_scale)
+
+
+@pytest.mark.parametrize("name", SIXDOF_BUILTINS)
+def test_6dof_accelerations_and_wrenches_equal_pinocchio_at_random_states(name):
+    """20 random states of each 6-DoF built-in (one grasp released in every fourth):
+    accelerations, object acceleration and grasp wrenches to 1e-10 relative, per-robot terms
+    and reports to 1e-12. ζ̇ is compared directly where the robot's reduced mass matrix has a
+    condition number below 1e6 (UR5, Panda) and in the generalized forces M_r Δζ̇ always
+    (TIAGo's M_r has κ ≈ 1.6e7 from its light wrist links: rounding of either solve then moves
+    ζ̇ by up to κ·ε ≈ 4e-9 relative; measured 6e-10)."""
+    from comanip.compiled import _kernels as kern
+    from comanip.compiled import _sixdof as kern6
+
+    ref, cpl, start = six_plants(name)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    N = ref.n_robots
+    fallbacks = 0
+    for trial in range(20):
+        attached = [True] * N
+        if trial % 4 == 3:
+            attached[int(rng.integers(N))] = False
+        s = six_random_state(ref, start, rng, attached)
+        tau = [rng.normal(size=r.n_dof) * 5.0 for r in ref.robots]
+        a_ref = ref.forward_dynamics(s, tau)
+        a = cpl.forward_dynamics(s, tau)
+        assert_close(a.dV_o, a_ref.dV_o)
+        assert_close(a.grasp_wrenches, a_ref.grasp_wrenches)
+        assert a.grasp_wrenches.shape == (N, 6)
+        assert np.all(a.grasp_wrenches[~np.array(attached)] == 0.0)
+        for i, (dz, dz_ref) in enumerate(zip(a.dzeta, a_ref.dzeta, strict=True)):
+            M, b = ref.reduced_dynamics(i, s.q[i], s.zeta[i])
+            u = np.asarray(ref._inputs(tau)[i, : len(dz)])
+            mass_weighted_close(M, dz, dz_ref, float(np.max(np.abs(u - b))))
+            if np.linalg.cond(M) < 1e6:
+                assert_close(dz, dz_ref)
+        # which path the solve took (the dense fallback for an ill-conditioned A_i)
+        y = cpl._pack(s)
+        P, W = cpl.kernel_params, cpl.kernel_workspace
+        st, _ = kern6._evaluate6(
+            P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S,
+            y.reshape(1, -1), 0, cpl._inputs(tau), cpl._att(s.attached),
+            np.empty((1, y.size)), 0, np.zeros((N, 6)), W.aux[1:2], 0,
+        )  # fmt: skip
+        fallbacks += st == kern.FALLBACK
+        i = int(rng.integers(N))
+        for x, x_ref in zip(
+            cpl.reduced_dynamics(i, s.q[i], s.zeta[i]),
+            ref.reduced_dynamics(i, s.q[i], s.zeta[i]),
+            strict=True,
+        ):
+            assert_close(x, x_ref, 1e-12)
+        assert_close(cpl.grasp_jacobian(i, s.q[i]), ref.grasp_jacobian(i, s.q[i]), 1e-12)
+        assert_close(cpl.grasp_drift(i, s.q[i], s.zeta[i]), ref.grasp_drift(i, s.q[i], s.zeta[i]))
+        assert_close(cpl.grasp_pose(i, s.q[i]), ref.grasp_pose(i, s.q[i]), 1e-12)
+        dz = rng.normal(size=ref.robots[i].n_dof)
+        f = rng.normal(size=6) * 3.0
+        assert_close(
+            cpl.inverse_dynamics(i, s.q[i], s.zeta[i], dz, f),
+            ref.inverse_dynamics(i, s.q[i], s.zeta[i], dz, f),
+            1e-12,
+        )
+        assert_close(cpl.grasp_residual(s), ref.grasp_residual(s), 1e-12)
+        assert np.max(np.abs(ref.grasp_residual(s))) > 1e-3  # a real residual was compared
+        assert_close(cpl.grasp_velocity_error(s), ref.grasp_velocity_error(s), 1e-12)
+        e, e_ref = cpl.energy(s), ref.energy(s)
+        assert abs(e.kinetic - e_ref.kinetic) <= 1e-12 * max(1.0, e_ref.kinetic)
+        assert abs(e.potential - e_ref.potential) <= 1e-12 * max(1.0, abs(e_ref.potential))
+    if name == "tiago_pair":  # TIAGo's random states exercise the 6-D dense fallback
+        assert fallbacks >= 3, fallbacks
+
+
+@pytest.mark.parametrize("name", SIXDOF_BUILTINS)
+def test_6dof_steps_equal_pinocchio_for_both_integrators(name):
+    """One RKMK RK4 and one semi-implicit Euler step from a random state (the object turning
+    at 0.3 rad/s): every state entry to 1e-12 (ζ in the generalized forces M_r Δζ / dt where
+    κ(M_r) > 1e6, TIAGo: see the test above), the rotation orthonormal to rounding."""
+    ref, cpl, start = six_plants(name)
+    rng = np.random.default_rng(5)
+    s = six_random_state(ref, start, rng)
+    tau = [rng.normal(size=r.n_dof) * 5.0 for r in ref.robots]
+    dt = 1e-3
+    for method in ("rk4", "semi_implicit_euler"):
+        a, fa = ref.step_with_wrenches(s, tau, dt, method)
+        b, fb = cpl.step_with_wrenches(s, tau, dt, method)
+        assert_close(fb, fa)
+        np.testing.assert_array_equal(fb, cpl.forward_dynamics(s, tau).grasp_wrenches)
+        for x, x_ref in zip((*b.q, b.X_o, b.V_o), (*a.q, a.X_o, a.V_o), strict=True):
+            assert_close(x, x_ref, 1e-12)
+        for i, (z, z_ref) in enumerate(zip(b.zeta, a.zeta, strict=True)):
+            M, bias = ref.reduced_dynamics(i, s.q[i], s.zeta[i])
+            if np.linalg.cond(M) < 1e6:
+                assert_close(z, z_ref, 1e-12)
+            u = np.asarray(ref._inputs(tau)[i, : len(z)])
+            mass_weighted_close(M, z / dt, z_ref / dt, float(np.max(np.abs(u - bias))))
+        R = np.asarray(b.X_o[3:]).reshape(3, 3)
+        assert np.max(np.abs(R.T @ R - np.eye(3))) < 1e-14
+        assert b.t == a.t and b.attached == a.attached
+
+
+def six_consistent_start(cpl, start, rng):
+    """The start pose with random velocities projected onto the welds (consistent)."""
+    zeta = [rng.normal(size=len(z)) * 0.3 for z in start.zeta]
+    V = rng.normal(size=6) * [0.2, 0.2, 0.1, 0.3, 0.3, 0.3]
+    s = cpl.initial_state(start.q, start.X_o, zeta, V)
+    return cpl.project_velocities(s)
+
+
+def test_6dof_passive_run_conserves_energy_and_the_welds_for_1s():
+    """ur5_pair, zero torques, from a consistent moving start (the object turning at up to
+    0.3 rad/s): |ΔE|/E < 1e-7 over 1 s at 1 ms (measured 1.8e-8: RK4's truncation, which the
+    4th-order test below shows) and the weld residuals at the Baumgarte/truncation level
+    (< 1e-9)."""
+    _, cpl, start = six_plants("ur5_pair")
+    s0 = six_consistent_start(cpl, start, np.random.default_rng(17))
+    assert np.max(np.abs(cpl.grasp_velocity_error(s0))) < 1e-12
+    drift, s = energy_drift(cpl, s0, 1.0, 1e-3)
+    assert drift < 1e-7, drift
+    assert abs(s.X_o[2] - s0.X_o[2]) > 0.05  # it really moved
+    assert np.max(np.abs(cpl.grasp_residual(s))) < 1e-9
+
+
+@pytest.mark.slow
+def test_6dof_passive_run_without_gravity_conserves_energy_at_4th_order():
+    """ur5_pair without gravity, consistent velocities, RKMK RK4: the energy drift over 1 s
+    falls by 2⁴ per halving of dt."""
+    _, cpl, start = six_plants("ur5_pair", gravity=0.0)
+    s0 = six_consistent_start(cpl, start, np.random.default_rng(23))
+    assert cpl.energy(s0).kinetic > 0.1
+    drifts = [energy_drift(cpl, s0, 1.0, dt)[0] for dt in (8e-3, 4e-3, 2e-3)]
+    orders = np.log2(np.array(drifts[:-1]) / np.array(drifts[1:]))
+    assert np.all((orders > 3.0) & (orders < 5.0)), (drifts, orders)
+
+
+def test_6dof_energy_change_equals_actuator_work_with_random_torques():
+    """ur5_pair under random piecewise-constant torques for 0.5 s: E(T) − E(0) equals the
+    actuators' work (Simpson's rule over the 1 ms steps) to 1e-6 relative."""
+    _, cpl, start = six_plants("ur5_pair")
+    s = cpl.initial_state(start.q, start.X_o)
+    rng = np.random.default_rng(43)
+    dt, per = 1e-3, 20
+    E0 = cpl.energy(s).total
+    work = 0.0
+    for _ in range(25):
+        tau = [rng.normal(size=r.n_dof) * 10.0 for r in cpl.robots]
+        P = [cpl.actuator_power(s, tau)]
+        for _ in range(per):
+            s = cpl.step(s, tau, dt)
+            P.append(cpl.actuator_power(s, tau))
+        w = np.ones(per + 1)
+        w[1:-1:2], w[2:-1:2] = 4.0, 2.0
+        work += dt / 3.0 * float(w @ np.array(P))
+    gap = abs(cpl.energy(s).total - E0 - work)
+    assert abs(work) > 1.0
+    assert gap < 1e-6 * abs(work), (gap, work)
+    assert np.max(np.abs(cpl.grasp_residual(s))) < 1e-8
+
+
+def test_6dof_release_attach_and_projection_equal_pinocchio():
+    ref, cpl, start = six_plants("ur5_pair")
+    rng = np.random.default_rng(19)
+    zeta = [rng.normal(size=len(z)) * 0.3 for z in start.zeta]
+    V = rng.normal(size=6) * 0.2
+    s = ref.initial_state(start.q, start.X_o, zeta, V)
+    p_ref, p = ref.project_velocities(s), cpl.project_velocities(s)
+    for x, x_ref in zip((*p.zeta, p.V_o), (*p_ref.zeta, p_ref.V_o), strict=True):
+        assert_close(x, x_ref, 1e-12)
+    assert np.max(np.abs(cpl.grasp_velocity_error(p))) < 1e-12
+    assert cpl.energy(p).kinetic <= cpl.energy(s).kinetic
+    at_ref, at = ref.attach(ref.release(s, 0), 0), cpl.attach(cpl.release(s, 0), 0)
+    assert at.attached == (True, True)
+    for x, x_ref in zip((*at.zeta, at.V_o), (*at_ref.zeta, at_ref.V_o), strict=True):
+        assert_close(x, x_ref, 1e-12)
+    open_ = cpl.release(s, 1)
+    a = cpl.forward_dynamics(open_, [np.zeros(r.n_dof) for r in cpl.robots])
+    assert np.all(a.grasp_wrenches[1] == 0.0)
+    M, b = cpl.reduced_dynamics(1, s.q[1], s.zeta[1])
+    np.testing.assert_allclose(a.dzeta[1], np.linalg.solve(M, -b), rtol=1e-12, atol=1e-12)
+    X = np.array(start.X_o)
+    X[0] += 0.1
+    with pytest.raises(ConfigError, match="attach"):
+        cpl.attach(cpl.initial_state(start.q, X, attached=[True, False], tolerance=None), 1)
+    bad = X.copy()
+    bad[3] = 2.0
+    with pytest.raises(ConfigError, match="rotation"):
+        cpl.initial_state(start.q, bad)
+
+
+def test_6dof_one_arm_at_its_wrist_singularity_takes_the_dense_fallback_and_equals_pinocchio():
+    """UR5 arm 0 at its wrist singularity wrist_2 = 0 (q[7]: wrist 1 and 3 axes aligned) in
+    the start's other joints, where J_0 has rank 5 even with the platform's columns, so
+    A_0 = J_0 M⁻¹ J_0ᵀ is singular and robot 0 cannot be eliminated onto the payload, arm 1
+    regular: the closed chain is regular, the
+    6-D dense fallback runs and gives Pinocchio's solution."""
+    from comanip.compiled import _kernels as kern
+    from comanip.compiled import _sixdof as kern6
+
+    ref, cpl, start = six_plants("ur5_pair")
+    rng = np.random.default_rng(29)
+    for _ in range(10):
+        s = six_random_state(ref, start, rng)
+        q0 = np.array(start.q[0])  # at the start's heading and shoulder, where the platform's
+        q0[7] = 0.0  # columns do not restore the lost rank (elsewhere they do)
+        s = ref.initial_state([q0, s.q[1]], s.X_o, s.zeta, s.V_o, tolerance=None)
+        assert np.linalg.matrix_rank(ref.grasp_jacobian(0, s.q[0]), 1e-10) == 5
+        tau = [rng.normal(size=r.n_dof) * 5.0 for r in ref.robots]
+        y = cpl._pack(s)
+        P, W = cpl.kernel_params, cpl.kernel_workspace
+        st, n_s = kern6._evaluate6(
+            P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S,
+            y.reshape(1, -1), 0, cpl._inputs(tau), cpl._att(s.attached),
+            np.empty((1, y.size)), 0, np.zeros((2, 6)), W.aux[1:2], 0,
+        )  # fmt: skip
+        assert st == kern.FALLBACK and n_s == 1 and W.S[0] == 0
+        a_ref, a = ref.forward_dynamics(s, tau), cpl.forward_dynamics(s, tau)
+        assert_close(a.grasp_wrenches, a_ref.grasp_wrenches)
+        assert_close(a.dV_o, a_ref.dV_o)
+        for dz, dz_ref in zip(a.dzeta, a_ref.dzeta, strict=True):
+            assert_close(dz, dz_ref)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SIXDOF_BUILTINS)
+def test_closed_loop_6dof_builtin_scenarios_equal_pinocchio_for_1s(name):
+    """The 6-DoF built-ins on the compiled plant (the Python loop of comanip.sim, its default
+    now) against the Pinocchio plant, same controller: the state trajectories to 1e-9 over
+    1 s."""
+    a = run_scenario_on(name, "compiled")
+    b = run_scenario_on(name, "pinocchio")
+    assert a.success
+    assert a.meta["plant"] == "compiled"
+    assert_same_trajectory(a, b)
