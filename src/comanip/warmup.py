@@ -11,11 +11,14 @@ The kernels are compiled by what uses them, not by hand-written signatures: shor
 (:data:`WARM_RUNS`, 5 control steps each) of the built-in scenarios on the paths the command
 line takes -- the reference scenario with every controller on the compiled plant (the fused
 loop, and the plant and controller kernels the Python loop calls around it), a run with events
-(the Python loop over the compiled plant: releases, attaches), and a 6-DoF run (the 6-DoF plant's
-and controller's kernels) -- so the signatures are exactly the ones real runs ask for.
+(the Python loop over the compiled plant: releases, attaches), and 6-DoF runs (the compiled
+6-DoF plant, the default, and the Pinocchio one's kernels, with the 6-DoF controller's) -- so
+the signatures are exactly the ones real runs ask for.
 
-The runs fall into groups that share no kernel (:data:`GROUPS`): with ``jobs > 1`` the groups
-are compiled in parallel processes, each writing its own cache files.
+The runs fall into groups (:data:`GROUPS`): with ``jobs > 1`` the groups are compiled in
+parallel processes, each writing its own cache files. They share only the few small helpers of
+the 4-DoF plant kernels that the 6-DoF plant calls (e.g. the dense fallback), which both may
+compile (numba replaces a cache file atomically).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ __all__ = [
 
 KERNEL_MODULES = (
     "comanip.compiled._kernels",
+    "comanip.compiled._sixdof",
     "comanip.control._kernels",
     "comanip.fused_loop",
     "comanip.control._sixdof_chain",
@@ -66,14 +70,15 @@ WARM_RUNS: dict[str, tuple[tuple[str, str | None, tuple[str, ...]], ...]] = {
             ("events[0].time=0.002", "events[0].detection_delay=0.001"),
         ),
     ),
-    # The 6-DoF task (Pinocchio plant with its compiled constraint kernels, 6-DoF VDC).
-    "6dof": (("ur5_pair", None, ()),),
+    # The 6-DoF task: the compiled 6-DoF plant (the default engine), the Pinocchio plant with
+    # its compiled constraint kernels (plant.engine = "pinocchio"), the 6-DoF VDC.
+    "6dof": (("ur5_pair", None, ()), ("ur5_pair", None, ('plant.engine="pinocchio"',))),
 }
 """(scenario, controller or None for the scenario's own, extra ``--set`` overrides) of each
 warm-up run, by group; every run is cut to :data:`_STEPS` control steps."""
 
 GROUPS = tuple(WARM_RUNS)
-"""Groups of :data:`WARM_RUNS` that share no kernel (compiled in parallel with ``jobs > 1``)."""
+"""Groups of :data:`WARM_RUNS` (compiled in parallel with ``jobs > 1``)."""
 
 
 @dataclass(frozen=True)
