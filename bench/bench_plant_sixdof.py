@@ -1,17 +1,18 @@
-"""Benchmark of the 6-DoF path: the plant (comanip.plant.SixDofPlant) and the 6-DoF VDC step,
-on the URDF built-ins (ur5_pair, tiago_pair, panda_quad), next to the 4-DoF plant on the
-reference pair.
+"""Benchmark of the 6-DoF path: the plants (the Pinocchio comanip.plant.SixDofPlant and the
+compiled comanip.compiled.CompiledSixDofPlant, side by side) and the 6-DoF VDC step, on the URDF
+built-ins (ur5_pair, tiago_pair, panda_quad), next to the 4-DoF plants on the reference pair.
 
 Plant: each built-in's robots and payload are assembled by inverse kinematics at the start of
-its trajectory and started at rest. Printed per scenario: N, the robots' n_dof, one
-forward_dynamics call, one RK4 step (4 evaluations) and the simulated-time ratio at 1 ms steps.
+its trajectory and started at rest. Printed per scenario and plant: N, the robots' n_dof, one
+forward_dynamics call, one RK4 step (4 evaluations), the simulated-time ratio at 1 ms steps and
+the compiled plant's speed-up over the Pinocchio one (RK4 step).
 
 Controller and loop (``--loop``): the scenario's default controller, the median ms per control
 step over the first 0.1 s of the closed loop (measurements from the plant, torques through the
 actuators' limits), then the wall time per step of a 0.2 s ``run_scenario`` (controller,
-plant, guards, recording; best of REPEATS runs). The load average is printed beside:
-on the shared machine only figures taken at the same load compare. To compare with another
-checkout, run this file with its ``src`` first on PYTHONPATH.
+plant, guards, recording; best of REPEATS runs), on each plant engine. The load average is
+printed beside: on the shared machine only figures taken at the same load compare. To
+compare with another checkout, run this file with its ``src`` first on PYTHONPATH.
 
 Not a test: run ``python bench/bench_plant_sixdof.py [--loop]`` (needs the ``robots`` extra,
 example-robot-data).
@@ -29,6 +30,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from comanip.compiled import CompiledPlant
 from comanip.payload import grasp_poses
 from comanip.plant import Plant, PlantState
 from comanip.robots.assembly import assemble_robot
@@ -64,23 +66,36 @@ def builtin_plant(name: str) -> tuple[Plant, PlantState]:
 
 
 def report(name: str, plant: Plant, state: PlantState) -> None:
-    """Print one row: µs per forward_dynamics and per RK4 step at rest, zero torques."""
+    """Print one row per plant (Pinocchio, compiled): µs per forward_dynamics and per RK4 step
+    at rest, zero torques, and the compiled plant's speed-up."""
     tau = [np.zeros(r.n_dof) for r in plant.robots]
-    fd = best_us_per_call(lambda: plant.forward_dynamics(state, tau))
-    rk4 = best_us_per_call(lambda: plant.step(state, tau, DT))
-    dofs = ",".join(str(r.n_dof) for r in plant.robots)
-    print(
-        f"{name:>12} {plant.n_robots:>2} {dofs:>12} {fd:>20.1f} {rk4:>12.1f} "
-        f"{DT * 1e6 / rk4:>16.2f}"
+    compiled = CompiledPlant(
+        plant.robots,
+        plant.payload,
+        gravity=plant.gravity,
+        baumgarte=plant.baumgarte,
+        singularity_tolerance=plant.singularity_tolerance,
     )
+    compiled.step(state, tau, DT)  # compile or load the kernels outside the timing
+    dofs = ",".join(str(r.n_dof) for r in plant.robots)
+    rk4_ref = 0.0
+    for engine, p in (("pinocchio", plant), ("compiled", compiled)):
+        fd = best_us_per_call(lambda p=p: p.forward_dynamics(state, tau))
+        rk4 = best_us_per_call(lambda p=p: p.step(state, tau, DT))
+        rk4_ref = rk4_ref or rk4
+        print(
+            f"{name:>12} {engine:>9} {plant.n_robots:>2} {dofs:>12} {fd:>20.1f} {rk4:>12.1f} "
+            f"{DT * 1e6 / rk4:>16.2f} {rk4_ref / rk4:>8.1f} {os.getloadavg()[0]:>6.2f}"
+        )
 
 
-def loop_report(name: str, n_steps: int = 100) -> None:
+def loop_report(name: str, engine: str, n_steps: int = 100) -> None:
     """Print ms per controller step (default controller) and per closed-loop step."""
     from comanip.scenario.build import build
     from comanip.scenario.run import run_actuators, run_scenario
 
-    sc = load_scenario(name)
+    engine_set = f'plant.engine="{engine}"'
+    sc = load_scenario(name, [engine_set])
     built = build(sc)
     plant, state = built.plant, built.initial_state
     ctrl = built.make_controller()
@@ -99,14 +114,14 @@ def loop_report(name: str, n_steps: int = 100) -> None:
         state = plant.step(state, actuators.apply(cmd, state), dt)
     loops = []
     for _ in range(REPEATS):
-        short = build(load_scenario(name, ["scenario.duration=0.2"]))
+        short = build(load_scenario(name, ["scenario.duration=0.2", engine_set]))
         t0 = time.perf_counter()
         result = run_scenario(short, progress=False)
         loops.append((time.perf_counter() - t0) / (len(result.t) - 1))
     # the median step and the best run: robust to other processes preempting this one
     print(
-        f"{name:>12} {float(np.median(spent)) * 1e3:>14.2f} {min(loops) * 1e3:>14.2f} "
-        f"{os.getloadavg()[0]:>6.2f}"
+        f"{name:>12} {engine:>9} {float(np.median(spent)) * 1e3:>14.2f} "
+        f"{min(loops) * 1e3:>14.2f} {os.getloadavg()[0]:>6.2f}"
     )
 
 
@@ -116,8 +131,8 @@ def main() -> None:
 
     print(f"comanip from {os.path.dirname(comanip.__file__)}, load {os.getloadavg()[0]:.2f}")
     print(
-        f"{'scenario':>12} {'N':>2} {'n_dof':>12} {'forward_dynamics µs':>20} {'RK4 step µs':>12} "
-        f"{'RK4 x real time':>16}"
+        f"{'scenario':>12} {'plant':>9} {'N':>2} {'n_dof':>12} {'forward_dynamics µs':>20} "
+        f"{'RK4 step µs':>12} {'RK4 x real time':>16} {'speed-up':>8} {'load':>6}"
     )
     for name in ("brahmi2013", "ur5_pair", "tiago_pair", "panda_quad"):
         if name == "brahmi2013":
@@ -133,9 +148,12 @@ def main() -> None:
             plant, state = builtin_plant(name)
         report(name, plant, state)
     if "--loop" in sys.argv[1:]:
-        print(f"{'scenario':>12} {'controller ms':>14} {'loop ms/step':>14} {'load':>6}")
+        print(
+            f"{'scenario':>12} {'plant':>9} {'controller ms':>14} {'loop ms/step':>14} {'load':>6}"
+        )
         for name in ("ur5_pair", "tiago_pair", "panda_quad"):
-            loop_report(name)
+            for engine in ("pinocchio", "compiled"):
+                loop_report(name, engine)
 
 
 if __name__ == "__main__":

@@ -79,15 +79,31 @@ zero-order hold over a control period), callable from another njit function:
 
 A 6-DoF payload
 ---------------
-The per-robot kernel already computes the full grasp-frame rotation and the body recursion; a
-6-DoF payload adds the angular rows (ω_x, ω_y) to J and J̇ζ, the 6×6 object block with its
-gyroscopic term, the 6-D W_i and the rotation-matrix pose residual, with k = 6 in place of K in
-``_evaluate``/``_dense_fallback`` and 6×6 versions of the scalar ``_spd4_*`` helpers (A_i and
-K become 6×6; the elimination is unchanged). The rows are cheap in ``_robot_terms``: J's
-angular rows are the arm columns' axes a_k (0 for prismatic) and ẑ for ω, all in the
-platform's axes like the x, y rows and rotated by R_z(θ) at the end; the angular part of J̇ζ
-is (lx, ly, lz), the last body's α carried by the forward pass (only lz is stored today). That
-is a second ``_evaluate`` kernel selected by ``payload.task_dim``; not done yet.
+``CompiledPlant(robots, payload)`` with ``payload.task_dim = 6`` builds
+:class:`~comanip.compiled.plant.CompiledSixDofPlant`: the model, state, integration and
+interface of :class:`comanip.plant.SixDofPlant` (its docstring's eqs. (5), (6)), kernels in
+:mod:`comanip.compiled._sixdof`. The per-robot recursion is the same function
+(``_robot_terms`` with its ``six`` rows, a literal False on the 4-DoF path): J's angular rows
+ω_x, ω_y are the arm columns' axes a_k (0 for prismatic joints and the platform's v; ẑ's
+(0, 0) for ω), in the platform's axes and rotated by R_z(θ) at the end like the x, y rows; their
+drift is the last body's α the forward pass carries, rotated; the grasp frame's full world
+rotation R_E comes out of the same pass. The object is free on R³ × SO(3):
+``M_o = blockdiag(m I, R I_c Rᵀ)``, ``b_o = (0, 0, m g, ω × R I_c Rᵀ ω)``,
+``W_i = [[I, 0], [S(r_i), I]]``, the weld residual ``(p_E − p_G, log(R_E R_Gᵀ))`` and the
+Baumgarte terms of eq. (6). The elimination is the one above with k = 6: A_i and K are 6×6
+(small loops; A_i⁻¹ and its condition by :func:`_kernels._spd_inverse_rcond`), the same
+scaling rule (``diag(A_i + W_iᵀ M_o⁻¹ W_i)``, M_o⁻¹ now full in its angular block) and the same
+dense fallback (``_dense_fallback`` takes k from its arrays). The step is the Pinocchio plant's
+RKMK RK4 (classical RK4 in the chart ``R = exp(S(σ)) R_n``, ``σ̇ = J_l(σ)⁻¹ ω``; the SO(3)
+maps of :mod:`comanip.plant_sixdof_kernels`), or its semi-implicit Euler. The 6-DoF plant runs
+in the Python loop of :mod:`comanip.sim` (one kernel call per step); ``plant_advance`` and the
+fused loop are 4-DoF only.
+
+Differences from the Pinocchio plant: as above, rounding only (tests: 1e-10 relative on the
+object's acceleration and the wrenches; 1 s closed loops of every 6-DoF built-in to 1e-9). The
+reduced accelerations of a robot whose mass matrix is badly conditioned (TIAGo's light wrist
+links: κ(M_r) ≈ 1.6e7) differ by up to κ·ε between the two solves (measured 6e-10 relative);
+their difference in the generalized forces, M_r Δζ̇, is at rounding.
 """
 
 from __future__ import annotations

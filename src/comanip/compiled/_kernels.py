@@ -1,7 +1,9 @@
-r"""Numba kernels of the compiled plant (4-DoF payload); see :mod:`comanip.compiled` for the
-formulation. Everything here works on the flat arrays of :class:`Params` (built once from the
-descriptions by :func:`comanip.compiled.plant.build_params`) and the scratch arrays of
-:class:`Workspace`; nothing allocates on the regular path.
+r"""Numba kernels of the compiled plant (4-DoF payload; the per-robot recursion and the dense
+fallback serve the 6-DoF payload's kernels, :mod:`comanip.compiled._sixdof`, too); see
+:mod:`comanip.compiled` for the formulation. Everything here works on the flat arrays of
+:class:`Params` (built once from the descriptions by
+:func:`comanip.compiled.plant.build_params`) and the scratch arrays of :class:`Workspace`;
+nothing allocates on the regular path.
 
 Conventions of the per-robot recursion (one robot, written from the rigid-body algorithms and
 not from Pinocchio or the controllers):
