@@ -183,8 +183,11 @@ def test_steps_equal_pinocchio_for_both_integrators():
 
 
 def test_6dof_payload_builds_the_6dof_plant_and_bad_options_are_refused():
+    from comanip.compiled import _sixdof
     from comanip.compiled.plant import CompiledSixDofPlant
 
+    assert tuple(CompiledSixDofPlant._TASK_ROWS) == _sixdof.TASK_ROW
+    assert tuple(CompiledSixDofPlant._DRIFT_COLS) == _sixdof.DRIFT_COL
     p6 = Payload(brahmi2013_payload().inertia, brahmi2013_payload().grasps, 6)
     assert type(CompiledPlant(reference_robots(), p6)) is CompiledSixDofPlant
     assert type(CompiledPlant(reference_robots(), payload=p6)) is CompiledSixDofPlant

@@ -422,7 +422,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     W.vec[i] (J̇ζ, pose, potential energy): :func:`_robot_terms`."""
     _robot_terms(
         P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, y.reshape((1, y.shape[0])), 0,
-        W.jac.shape[1] > 5,
+        False,
     )  # fmt: skip
 
 

@@ -553,6 +553,22 @@ def step6(
 
 
 @njit(cache=True, error_model="numpy")
+def all_robot_terms6(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: no cover
+    """:func:`comanip.compiled._kernels.all_robot_terms` with the 6-DoF rows (a separate kernel:
+    the 4-DoF one compiles without them)."""
+    ys = y.reshape((1, y.shape[0]))
+    for i in range(P.ints.shape[0]):
+        _robot_terms(P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, ys, 0, True)
+
+
+@njit(cache=True, error_model="numpy")
+def robot_terms6(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # pragma: no cover
+    """:func:`comanip.compiled._kernels.robot_terms` with the 6-DoF rows."""
+    ys = y.reshape((1, y.shape[0]))
+    _robot_terms(P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, ys, 0, True)
+
+
+@njit(cache=True, error_model="numpy")
 def grasp_residuals6(
     P: Params, W: Workspace, y: np.ndarray, att: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled

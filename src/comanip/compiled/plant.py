@@ -15,7 +15,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from comanip.compiled import _kernels as kern
-from comanip.compiled import _sixdof as kern6
 from comanip.errors import ConfigError, DimensionError, ModelError, SingularityError
 from comanip.payload import Payload
 from comanip.plant_types import (
@@ -34,6 +33,16 @@ __all__ = ["CompiledPlant", "build_params"]
 FloatArray = NDArray[np.float64]
 
 _K = kern.K
+
+
+def _kern6() -> Any:
+    """:mod:`comanip.compiled._sixdof`, imported on first use: a 4-DoF run does not pay for
+    the 6-DoF kernels' import (numba dispatchers, the SO(3) maps, the stale-cache check)."""
+    from comanip.compiled import _sixdof
+
+    return _sixdof
+
+
 _METHODS = {"rk4": kern.RK4, "semi_implicit_euler": kern.SEMI_IMPLICIT_EULER}
 
 
@@ -48,6 +57,7 @@ def build_params(
     payload :mod:`comanip.compiled._sixdof`'s) from the frozen descriptions, and the size of
     the flat state ``y = [q_1, ζ_1, ..., q_N, ζ_N, X_o, V_o]``."""
     six = payload.task_dim == 6
+    kern6 = _kern6() if six else None
     N = len(robots)
     nmax = max(r.n_joints for r in robots)
     ints = np.zeros((N, 2 + nmax), dtype=np.int64)
@@ -81,7 +91,7 @@ def build_params(
             rows[i, base_t + 8 : base_t + 11] = payload.grasps[i].rotation
     m = payload.inertia.mass
     alpha, beta = baumgarte
-    if six:
+    if kern6 is not None:
         I_c = np.array(payload.inertia.inertia, dtype=float)
         glob = np.zeros(kern6.G_I + 18)
         glob[0] = m
@@ -101,7 +111,7 @@ def _workspace(N: int, nmax: int, size: int, task_dim: int = _K) -> kern.Workspa
     :mod:`comanip.compiled._sixdof`'s)."""
     nd = nmax + 2
     if task_dim == 6:
-        k = kern6.K6
+        k = 6
         return kern.Workspace(
             body=np.zeros((nd, kern.NBF)),
             rob=np.zeros((N, nd, nd + k + 2)),
@@ -205,9 +215,11 @@ class CompiledPlant:
         self._k = payload.task_dim  # task rows per grasp (the wrench size)
         self._px = payload.pose_size  # numbers of X_o
         self._work = _workspace(self.n_robots, self._nmax - 2, self._size, self._k)
-        six = self._k == 6
-        self._evaluate_kernel: Any = kern6.evaluate6 if six else kern.evaluate
-        self._step_kernel: Any = kern6.step6 if six else kern.step
+        k6 = _kern6() if self._k == 6 else None
+        self._evaluate_kernel: Any = kern.evaluate if k6 is None else k6.evaluate6
+        self._step_kernel: Any = kern.step if k6 is None else k6.step6
+        self._robot_terms_kernel: Any = kern.robot_terms if k6 is None else k6.robot_terms6
+        self._all_terms_kernel: Any = kern.all_robot_terms if k6 is None else k6.all_robot_terms6
         self._nq = tuple(r.nq for r in robots)
         self._nd = tuple(r.n_dof for r in robots)
         self._offsets = tuple(int(o) for o in self._params.ints[:, 1])
@@ -477,7 +489,7 @@ class CompiledPlant:
         o = self._offsets[k]
         y[o : o + len(q)] = q
         y[o + len(q) : o + len(q) + len(z)] = z
-        kern.robot_terms(self._params, self._work, k, y)
+        self._robot_terms_kernel(self._params, self._work, k, y)
         return self._work
 
     def reduced_dynamics(
@@ -524,7 +536,7 @@ class CompiledPlant:
     def energy(self, state: PlantState) -> Energy:
         """Kinetic ``½Σζᵀ M_r ζ + ½V_oᵀ M_o V_o`` and potential energy of the whole system."""
         y = self._pack(state)
-        kern.all_robot_terms(self._params, self._work, y)
+        self._all_terms_kernel(self._params, self._work, y)
         w = self._work
         kin = 0.0
         for i, (z, n) in enumerate(zip(state.zeta, self._nd, strict=True)):
@@ -574,7 +586,7 @@ class CompiledPlant:
     def grasp_velocity_error(self, state: PlantState) -> FloatArray:
         """(N, 4): ``J_i ζ_i − W_iᵀ V_o`` per attached grasp (zero rows for released ones)."""
         y = self._pack(state)
-        kern.all_robot_terms(self._params, self._work, y)
+        self._all_terms_kernel(self._params, self._work, y)
         _, _, vel = self._object_geometry(
             np.asarray(state.X_o, float), np.asarray(state.V_o, float)
         )
@@ -692,8 +704,10 @@ class CompiledSixDofPlant(CompiledPlant):
     It runs in the Python loop (:mod:`comanip.sim`; the fused loop takes the 4-DoF plant only).
     """
 
-    _TASK_ROWS = np.array(kern6.TASK_ROW)
-    _DRIFT_COLS = np.array(kern6.DRIFT_COL)
+    # task rows (x, y, z, ω_x, ω_y, ω_z) in the kernels' rows (compiled._sixdof.TASK_ROW and
+    # DRIFT_COL)
+    _TASK_ROWS = np.array((0, 1, 2, 5, 6, 3))
+    _DRIFT_COLS = np.array((0, 1, 2, 4, 5, 3))
 
     def _checked_pose(self, X: FloatArray) -> FloatArray:
         R = X[3:].reshape(3, 3)
@@ -741,7 +755,7 @@ class CompiledSixDofPlant(CompiledPlant):
     def energy(self, state: PlantState) -> Energy:
         """Kinetic ``½Σζᵀ M_r ζ + ½ m |v|² + ½ ωᵀ R I_c Rᵀ ω`` and potential energy."""
         y = self._pack(state)
-        kern.all_robot_terms(self._params, self._work, y)
+        self._all_terms_kernel(self._params, self._work, y)
         w = self._work
         kin = 0.0
         for i, (z, n) in enumerate(zip(state.zeta, self._nd, strict=True)):
@@ -763,13 +777,13 @@ class CompiledSixDofPlant(CompiledPlant):
         vector of the robot's grasp frame relative to the object's); zero rows when open."""
         y = self._pack(state)
         out = np.empty((self.n_robots, 6))
-        kern6.grasp_residuals6(self._params, self._work, y, self._att(state.attached), out)
+        _kern6().grasp_residuals6(self._params, self._work, y, self._att(state.attached), out)
         return out
 
     def grasp_velocity_error(self, state: PlantState) -> FloatArray:
         """(N, 6): ``J_i ζ_i − W_iᵀ V_o`` per attached grasp, ``W_iᵀ V_o = (v + ω × r_i, ω)``."""
         y = self._pack(state)
-        kern.all_robot_terms(self._params, self._work, y)
+        self._all_terms_kernel(self._params, self._work, y)
         X = np.asarray(state.X_o, dtype=float)
         V = np.asarray(state.V_o, dtype=float)
         R = X[3:].reshape(3, 3)
