@@ -709,7 +709,6 @@ def test_6dof_passive_run_conserves_energy_and_the_welds_for_1s():
     assert np.max(np.abs(cpl.grasp_residual(s))) < 1e-9
 
 
-@pytest.mark.slow
 def test_6dof_passive_run_without_gravity_conserves_energy_at_4th_order():
     """ur5_pair without gravity, consistent velocities, RKMK RK4: the energy drift over 1 s
     falls by 2⁴ per halving of dt."""
