@@ -178,7 +178,10 @@ def test_object_out_of_reach_names_the_robot_residual_and_reason() -> None:
     msg = str(info.value)
     assert "robot 0 ('robot1')" in msg
     assert "out of reach" in msg
-    assert "best residual 3 " in msg  # the closest the tip gets is 3 m below the target
+    # refused before the search: the arm reaches 2 m from its first joint at the floor, so the
+    # closest the tip gets is 3 m below the target
+    assert "beyond the arm's reach of 2 m" in msg
+    assert "closer than 3 m to it (height residual)" in msg
     # Only the second robot out of reach: the message names it, not the first.
     payload = Payload(
         brahmi2013_payload().inertia,

@@ -388,7 +388,9 @@ def _refuse_beyond_vertical_reach(robot: MobileManipulator, target: FloatArray, 
             f"{label}: cannot assemble: out of reach: the grasp target's height "
             f"{float(target[2]):.6g} m is {gap:.6g} m from the arm's first joint (at "
             f"{height:.6g} m), beyond the arm's reach of {reach:.6g} m (its link offsets"
-            f"{' and prismatic travel' if any(j.prismatic for j in robot.arm.joints) else ''})"
+            f"{' and prismatic travel' if any(j.prismatic for j in robot.arm.joints) else ''}): "
+            f"no configuration brings the grasp frame closer than {gap - reach:.3g} m to it "
+            "(height residual)"
         )
 
 
