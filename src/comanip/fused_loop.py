@@ -297,6 +297,14 @@ def fused_segment(
     fV_d = _fb_view(fb, lay, ck.F_V_D)
     fA_d = _fb_view(fb, lay, ck.F_A_D)
     B = theta.shape[0]
+    # the members of Params and Workspace once per segment: the plant step below is
+    # pk.step's body (pk._advance, one step, not in place) called on them, because pk.step's
+    # own call of pk._advance keeps the reference counts of its 17 arrays (an atomic
+    # incref/decref pair each, at every call: a call's error path keeps numba from pruning
+    # them), whereas variables defined before the loop are counted once per segment
+    p_ints, p_rows, p_glob = P.ints, P.rows, P.glob
+    w_body, w_rob, w_jac, w_vec, w_mat = W.body, W.rob, W.jac, W.vec, W.mat
+    w_glob, w_S, w_stages, w_aux = W.glob, W.S, W.stages, W.aux
     last = 1 - frame
     t = t_grid[0]
     for j in range(n):
@@ -492,7 +500,10 @@ def fused_segment(
         t_step = t
         bad = False
         for sub in range(n_sub):
-            st, _, _ = pk.step(P, W, y, U, att, h, method, y_new, F0)
+            st, _, _, _ = pk._advance(
+                p_ints, p_rows, p_glob, w_body, w_rob, w_jac, w_vec, w_mat, w_glob, w_S,
+                w_stages, w_aux, y, U, att, h, 1, method, y_new, F0, False,
+            )  # fmt: skip
             if st != pk.OK:
                 bad = True
                 break

@@ -737,7 +737,7 @@ def _robot_terms(
             vec[i, 6, b] = R20 * t0 + R21 * t1 + R22 * t2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _grasp_pose(
     ints: np.ndarray, rows: np.ndarray, i: int, y: np.ndarray
 ) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
@@ -1208,23 +1208,26 @@ def _evaluate(
         )
         if not ok:
             status = CHAIN_SINGULAR
+    # K and r for the dense fallback (a call, so not here: a call's error path would keep
+    # numba from pruning the reference counts of every array argument), written whatever
+    # the status: a write inside the branch would be mat's last use in a branch, which
+    # keeps its reference count (an atomic pair at every evaluation); read by the fallback
+    # only
+    mat[N, 0, 0] = k00
+    mat[N, 1, 0] = mat[N, 0, 1] = k10
+    mat[N, 1, 1] = k11
+    mat[N, 2, 0] = mat[N, 0, 2] = k20
+    mat[N, 2, 1] = mat[N, 1, 2] = k21
+    mat[N, 2, 2] = k22
+    mat[N, 3, 0] = mat[N, 0, 3] = k30
+    mat[N, 3, 1] = mat[N, 1, 3] = k31
+    mat[N, 3, 2] = mat[N, 2, 3] = k32
+    mat[N, 3, 3] = k33
+    G[0, 0] = q0
+    G[0, 1] = q1
+    G[0, 2] = q2
+    G[0, 3] = q3
     if status == OK and n_s > 0:
-        # the dense fallback is a call, so not here (a call's error path would keep numba
-        # from pruning the reference counts of every array argument): K and r for it
-        mat[N, 0, 0] = k00
-        mat[N, 1, 0] = mat[N, 0, 1] = k10
-        mat[N, 1, 1] = k11
-        mat[N, 2, 0] = mat[N, 0, 2] = k20
-        mat[N, 2, 1] = mat[N, 1, 2] = k21
-        mat[N, 2, 2] = k22
-        mat[N, 3, 0] = mat[N, 0, 3] = k30
-        mat[N, 3, 1] = mat[N, 1, 3] = k31
-        mat[N, 3, 2] = mat[N, 2, 3] = k32
-        mat[N, 3, 3] = k33
-        G[0, 0] = q0
-        G[0, 1] = q1
-        G[0, 2] = q2
-        G[0, 3] = q3
         status = FALLBACK
         info = float(n_s)
     G[1, 0] = a0
