@@ -14,7 +14,14 @@ its mass centre, each arm's tip pointing at the centre, platforms heading tangen
 closed chain is assembled by comanip.robots.assemble and started with a consistent non-zero
 velocity. The load average is printed beside the figures (the machine is shared: compare the
 ratio, not the absolute figures). Not a test: run ``python bench/bench_plant.py [--baseline
-PATH] [--compiled-only]``.
+PATH] [--compiled-only] [--refcounts]``.
+
+``--refcounts`` prints the NRT_incref call sites numba left per function in the optimized LLVM
+IR of the entry points a fused loop calls every step (``step``, ``plant_advance``,
+``grasp_residuals``; this kernel and the baseline's, each freshly compiled in a child with an
+empty NUMBA_CACHE_DIR, ~1 min each): each is an atomic call per execution of its function (a
+pair with its decref), e.g. for an array argument whose last use sits in a branch or across a
+call's error path.
 """
 
 from __future__ import annotations
@@ -22,8 +29,10 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib.util
+import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -169,11 +178,78 @@ def kernel_section(baseline: str | None) -> None:
         print(f"fit {label:8}: µs/step = {a:.2f} + {b:.3f}·N, R² = {r2:.5f}")
 
 
+REFCOUNTS = """
+import collections, json, re, sys
+sys.path.insert(0, {bench!r})
+import numpy as np
+from bench_plant import circle_plant, kernel_inputs, load_kernels
+from comanip.compiled import CompiledPlant
+from comanip.compiled import _kernels
+mod = _kernels if {path!r} == "None" else load_kernels({path!r})
+plant, state = circle_plant(2, CompiledPlant)
+P, W = kernel_inputs(mod, plant)
+y = plant._pack(state)
+U = np.zeros((2, W.jac.shape[2]))
+att = np.ones(2, dtype=np.int64)
+F0 = np.zeros((2, 4))
+mod.step(P, W, y, U, att, 1e-3, mod.RK4, y.copy(), F0)
+mod.plant_advance(P, W, y, U, att, 1e-3, 1, mod.RK4, F0)
+mod.grasp_residuals(P, W, y, att, np.zeros((2, 4)))
+
+def name(symbol):  # the last length-prefixed part of a mangled numba name
+    parts, i = [], 3
+    while i < len(symbol) and symbol[i].isdigit():
+        j = i
+        while symbol[j].isdigit():
+            j += 1
+        parts.append(symbol[j : j + int(symbol[i:j])])
+        i = j + int(symbol[i:j])
+    return parts[-1] if parts else symbol
+
+out = {{}}
+for fn in (mod.step, mod.plant_advance, mod.grasp_residuals):
+    count, current = collections.Counter(), None
+    for line in fn.inspect_llvm(fn.signatures[0]).splitlines():
+        m = re.match(r'define .*@"?(_ZN[^"( ]+)', line)
+        if m:
+            current = name(m.group(1))
+        elif line.startswith("}}"):
+            current = None
+        elif current and "@NRT_incref" in line:
+            count[current] += 1
+    out[fn.__name__] = dict(count)
+print(json.dumps(out))
+"""
+
+
+def refcounts(path: str | None) -> dict[str, dict[str, int]]:
+    """NRT_incref sites per function of the entry points' LLVM IR (kernel file ``path``, or
+    this tree's for None), in a child with an empty NUMBA_CACHE_DIR (numba inspects freshly
+    compiled code only)."""
+    code = REFCOUNTS.format(bench=str(Path(__file__).parent), path=str(path))
+    with tempfile.TemporaryDirectory() as empty:
+        proc = subprocess.run(
+            [sys.executable, "-c", code], env=dict(os.environ, NUMBA_CACHE_DIR=empty),
+            check=True, capture_output=True, text=True,
+        )  # fmt: skip
+    counts: dict[str, dict[str, int]] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return counts
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--baseline", help="another revision's compiled/_kernels.py")
     parser.add_argument("--compiled-only", action="store_true", help="skip the Pinocchio plant")
+    parser.add_argument(
+        "--refcounts", action="store_true", help="NRT_incref sites of the entry points only"
+    )
     args = parser.parse_args()
+    if args.refcounts:
+        for label, path in [("this", None)] + ([("baseline", args.baseline)] * bool(args.baseline)):
+            print(f"NRT_incref sites per function ({label}):")
+            for entry, counts in refcounts(path).items():
+                print(f"  {entry}: {counts}")
+        return
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if not args.compiled_only:

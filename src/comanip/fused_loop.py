@@ -17,7 +17,7 @@ does (the order of :mod:`comanip.sim`'s module docstring)::
     τ_k               Actuators.apply: saturation, the torque delay (a ring of the last
                       delay commands), the friction at the true wheel and joint rates
     record row k      when k % record_every == 0 (every column the Python loop records)
-    x_{k+1}           n_sub plant steps (comanip.compiled._kernels.step), τ_k held
+    x_{k+1}           n_sub plant steps (comanip.compiled._kernels.step's _advance), τ_k held
 
 The noise of a segment is drawn before the call from the stages' own generators, in the
 order the stages draw it (one ``Generator.normal`` over the segment's steps gives, element by
