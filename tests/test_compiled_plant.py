@@ -521,10 +521,14 @@ def test_scalar_4x4_inverse_condition_and_solve_equal_numpy():
 
 # ---------------------------------------------------------------------------- independence
 def test_compiled_plant_and_controllers_share_no_module():
-    """comanip.compiled is plant-side: it imports nothing of comanip.control, and no
-    comanip.control module imports it (issue 12, acceptance 5)."""
+    """comanip.compiled is plant-side: none of its modules (the 4-DoF and the 6-DoF kernels)
+    imports anything of comanip.control, and no comanip.control module imports it (issue 12,
+    acceptance 5)."""
     code = (
         "import sys, pkgutil, importlib, comanip.compiled\n"
+        "for m in pkgutil.walk_packages(comanip.compiled.__path__, 'comanip.compiled.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "assert 'comanip.compiled._sixdof' in sys.modules\n"
         "bad = [m for m in sys.modules if m.startswith('comanip.control')]\n"
         "assert not bad, bad\n"
     )
