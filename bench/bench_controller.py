@@ -343,50 +343,64 @@ def kernel_report(sizes: tuple[int, ...], baseline: str | None) -> None:
         )
 
 
-REFCOUNTS = """
-import collections, json, re, sys
-sys.path.insert(0, {bench!r})
-from bench_controller import kernel_module, packed_paper
-kernels = kernel_module({path!r})
-p, theta, f_internal = packed_paper(kernels, 2)
-kernels.controller_advance(p.layout, p.ib, p.fb, p.frame_buffers[0], theta, f_internal)
-ir = kernels.controller_advance.inspect_llvm(kernels.controller_advance.signatures[0])
+def incref_sites(ir: str) -> dict[str, int]:
+    """NRT_incref call sites per function (the last part of its mangled numba name) in numba's
+    LLVM IR ``ir``. Each is an atomic call per execution of the function (a pair with its
+    decref): what numba's refcount pruning left, e.g. for an array argument whose last use is
+    inside a branch. Shared with bench_plant.py."""
+    import collections
+    import re
 
-def name(symbol):  # the last length-prefixed part of a mangled numba name
-    parts, i = [], 3
-    while i < len(symbol) and symbol[i].isdigit():
-        j = i
-        while symbol[j].isdigit():
-            j += 1
-        parts.append(symbol[j : j + int(symbol[i:j])])
-        i = j + int(symbol[i:j])
-    return parts[-1] if parts else symbol
+    def name(symbol: str) -> str:  # the last length-prefixed part of a mangled numba name
+        parts, i = [], 3
+        while i < len(symbol) and symbol[i].isdigit():
+            j = i
+            while symbol[j].isdigit():
+                j += 1
+            parts.append(symbol[j : j + int(symbol[i:j])])
+            i = j + int(symbol[i:j])
+        return parts[-1] if parts else symbol
 
-count, current = collections.Counter(), None
-for line in ir.splitlines():
-    m = re.match(r'define .*@"?(_ZN[^"( ]+)', line)
-    if m:
-        current = name(m.group(1))
-    elif line.startswith("}}"):
-        current = None
-    elif current and "@NRT_incref" in line:
-        count[current] += 1
-print(json.dumps(count))
-"""
+    count: collections.Counter[str] = collections.Counter()
+    current = None
+    for line in ir.splitlines():
+        m = re.match(r'define .*@"?(_ZN[^"( ]+)', line)
+        if m:
+            current = name(m.group(1))
+        elif line.startswith("}"):
+            current = None
+        elif current and "@NRT_incref" in line:
+            count[current] += 1
+    return dict(count)
 
 
-def refcounts(path: str | None) -> dict[str, int]:
-    """NRT_incref call sites per function of controller_advance's optimized LLVM IR (a child
-    with an empty NUMBA_CACHE_DIR: numba inspects freshly compiled code only). Each is an
-    atomic call per execution of the function (a pair with its decref): what numba's
-    refcount pruning left, e.g. for an array argument whose last use is inside a branch."""
-    code = REFCOUNTS.format(bench=str(Path(__file__).parent), path=path)
+def cold_child(code: str) -> Any:
+    """Run ``code`` in a child Python with an empty NUMBA_CACHE_DIR (numba inspects freshly
+    compiled code only) and this folder on sys.path; the last line it prints, as JSON."""
+    code = f"import sys\nsys.path.insert(0, {str(Path(__file__).parent)!r})\n" + code
     with tempfile.TemporaryDirectory() as empty:
         proc = subprocess.run(
             [sys.executable, "-c", code], env=dict(os.environ, NUMBA_CACHE_DIR=empty),
             check=True, capture_output=True, text=True,
         )  # fmt: skip
-    counts: dict[str, int] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+REFCOUNTS = """
+import json
+from bench_controller import incref_sites, kernel_module, packed_paper
+kernels = kernel_module({path!r})
+p, theta, f_internal = packed_paper(kernels, 2)
+kernels.controller_advance(p.layout, p.ib, p.fb, p.frame_buffers[0], theta, f_internal)
+ir = kernels.controller_advance.inspect_llvm(kernels.controller_advance.signatures[0])
+print(json.dumps(incref_sites(ir)))
+"""
+
+
+def refcounts(path: str | None) -> dict[str, int]:
+    """NRT_incref call sites per function of controller_advance's optimized LLVM IR
+    (:func:`incref_sites`, in a :func:`cold_child`)."""
+    counts: dict[str, int] = cold_child(REFCOUNTS.format(path=path))
     return counts
 
 

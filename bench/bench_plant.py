@@ -29,10 +29,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib.util
-import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -179,8 +177,7 @@ def kernel_section(baseline: str | None) -> None:
 
 
 REFCOUNTS = """
-import collections, json, re, sys
-sys.path.insert(0, {bench!r})
+import json
 import numpy as np
 from bench_plant import circle_plant, kernel_inputs, load_kernels
 from comanip.compiled import CompiledPlant
@@ -196,43 +193,20 @@ mod.step(P, W, y, U, att, 1e-3, mod.RK4, y.copy(), F0)
 mod.plant_advance(P, W, y, U, att, 1e-3, 1, mod.RK4, F0)
 mod.grasp_residuals(P, W, y, att, np.zeros((2, 4)))
 
-def name(symbol):  # the last length-prefixed part of a mangled numba name
-    parts, i = [], 3
-    while i < len(symbol) and symbol[i].isdigit():
-        j = i
-        while symbol[j].isdigit():
-            j += 1
-        parts.append(symbol[j : j + int(symbol[i:j])])
-        i = j + int(symbol[i:j])
-    return parts[-1] if parts else symbol
-
+from bench_controller import incref_sites
 out = {{}}
 for fn in (mod.step, mod.plant_advance, mod.grasp_residuals):
-    count, current = collections.Counter(), None
-    for line in fn.inspect_llvm(fn.signatures[0]).splitlines():
-        m = re.match(r'define .*@"?(_ZN[^"( ]+)', line)
-        if m:
-            current = name(m.group(1))
-        elif line.startswith("}}"):
-            current = None
-        elif current and "@NRT_incref" in line:
-            count[current] += 1
-    out[fn.__name__] = dict(count)
+    out[fn.__name__] = incref_sites(fn.inspect_llvm(fn.signatures[0]))
 print(json.dumps(out))
 """
 
 
 def refcounts(path: str | None) -> dict[str, dict[str, int]]:
     """NRT_incref sites per function of the entry points' LLVM IR (kernel file ``path``, or
-    this tree's for None), in a child with an empty NUMBA_CACHE_DIR (numba inspects freshly
-    compiled code only)."""
-    code = REFCOUNTS.format(bench=str(Path(__file__).parent), path=str(path))
-    with tempfile.TemporaryDirectory() as empty:
-        proc = subprocess.run(
-            [sys.executable, "-c", code], env=dict(os.environ, NUMBA_CACHE_DIR=empty),
-            check=True, capture_output=True, text=True,
-        )  # fmt: skip
-    counts: dict[str, dict[str, int]] = json.loads(proc.stdout.strip().splitlines()[-1])
+    this tree's for None; bench_controller's :func:`incref_sites`, in its :func:`cold_child`)."""
+    from bench_controller import cold_child
+
+    counts: dict[str, dict[str, int]] = cold_child(REFCOUNTS.format(path=str(path)))
     return counts
 
 
