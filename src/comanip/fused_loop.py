@@ -747,7 +747,7 @@ class FusedLoop:
         self.P = plant.kernel_params
         self.W = plant.kernel_workspace
         self.size = int(plant._size)
-        self.att = np.ones(N, dtype=np.int64)
+        self.att = plant._att((True,) * N)  # read-only, as the plant's own calls pass it
         self.wheel = np.ascontiguousarray(plant._wheel, dtype=float)
         self.plant_off = np.array(plant._offsets, dtype=np.int64)
         self.nq = np.array(plant._nq, dtype=np.int64)

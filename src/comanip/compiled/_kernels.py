@@ -68,6 +68,13 @@ RK4 = 0
 SEMI_IMPLICIT_EULER = 1
 
 K = 4  # task dimension of the 4-DoF payload
+
+# Row indices passed to the shared inner kernels (_evaluate, _finish, _spd_inverse_rcond) as
+# int64 scalars, not int literals: numba compiles a callee once per literal value it is called
+# with, and _evaluate alone is ~30 s of compilation per signature.
+ZERO = np.int64(0)
+ONE = np.int64(1)
+STAGE_ROW = np.int64(4)  # row of the stage array holding the stage state (_advance)
 ARM_RCOND = 1e-4
 """An attached robot whose scaled ``A_i = J_i M_i⁻¹ J_iᵀ`` (scaled by the diagonal of
 ``A_i + W_iᵀ M_o⁻¹ W_i``, so relative to the object's own mobility) has a reciprocal condition
@@ -957,14 +964,14 @@ def evaluate(
     ys = y.reshape((1, n))
     dys = dy.reshape((1, n))
     st, info = _evaluate(
-        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, ys, 0, U, att,
-        dys, 0, F, gshift.reshape((1, gshift.shape[0], gshift.shape[1])), 0,
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, ys, ZERO, U,
+        att, dys, ZERO, F, gshift.reshape((1, gshift.shape[0], gshift.shape[1])), ZERO,
     )  # fmt: skip
     n_s = 0
     if st == FALLBACK:
         st, info, n_s = _fallback(W.mat, W.vec, W.S, W.glob, F, P.glob[11], st, info)
     if st == OK:
-        st = _finish(P.ints, W.rob, W.vec, W.mat, W.glob, W.S, ys, 0, att, dys, 0, F, n_s)
+        st = _finish(P.ints, W.rob, W.vec, W.mat, W.glob, W.S, ys, ZERO, att, dys, ZERO, F, n_s)
     return st, info
 
 
@@ -1408,7 +1415,7 @@ def _dense_fallback(
             rhs[k * s + a] = val
     for a in range(m):
         H[0, 3 * m, a] = H[0, a, a]
-    rc = _spd_inverse_rcond(H, 0, m)
+    rc = _spd_inverse_rcond(H, ZERO, m)
     if rc >= tol:
         rr = np.empty(k)
         for a in range(k):
@@ -1526,14 +1533,14 @@ def _advance(
                 for a in range(n):
                     ks[4, a] = y[a] + h * ks[stage - 1, a]
             st, inf = _evaluate(
-                ints, rows, pay, bd, rob, jac, vec, mat, G, S, ks, 4, U, att, ks, stage, F0,
-                aux, 1,
+                ints, rows, pay, bd, rob, jac, vec, mat, G, S, ks, STAGE_ROW, U, att, ks, stage,
+                F0, aux, ONE,
             )  # fmt: skip
             n_s = 0
             if st == FALLBACK:
                 st, inf, n_s = _fallback(mat, vec, S, G, F0, pay[11], st, inf)
             if st == OK:
-                st = _finish(ints, rob, vec, mat, G, S, ks, 4, att, ks, stage, F0, n_s)
+                st = _finish(ints, rob, vec, mat, G, S, ks, STAGE_ROW, att, ks, stage, F0, n_s)
             if st != OK:
                 status = st
                 failed = stage

@@ -36,7 +36,10 @@ from comanip.compiled._kernels import (
     MASS_NOT_PD,
     NOT_FINITE,
     OK,
+    ONE,
     RK4,
+    STAGE_ROW,
+    ZERO,
     Params,
     Workspace,
     _chol,
@@ -48,6 +51,7 @@ from comanip.compiled._kernels import (
 from comanip.plant_sixdof_kernels import dexp_inv_times, so3_exp, so3_log
 
 K6 = 6
+K6_N = np.int64(K6)  # K6 as an int64 argument (ZERO's reason, compiled._kernels)
 POSE = 12  # p and R row by row
 TASK_ROW = (0, 1, 2, 5, 6, 3)  # jac row of task row a
 DRIFT_COL = (0, 1, 2, 4, 5, 3)  # vec[i, 0] column of task row a
@@ -292,7 +296,7 @@ def _evaluate6(
                     dl += sc * t
             mat[i, 3 * K6, a] = mat[i, a, a] + dl
             mat[i, 3 * K6, 3 + a] = mat[i, 3 + a, 3 + a] + Iwi[a, a]
-        rc = _spd_inverse_rcond(mat, i, K6)
+        rc = _spd_inverse_rcond(mat, i, K6_N)
         if rc < arm_tol:  # not eliminable on its own: A_i (rows 0-5) for the dense fallback
             S[n_s] = i
             n_s += 1
@@ -323,8 +327,8 @@ def _evaluate6(
             for b in range(K6):
                 mat[N, K6 + a, b] = mat[N, a, b]
             G[1, a] = G[0, a]
-        if _chol(mat, N, K6, K6):
-            _chol_solve(mat, N, K6, K6, G, 1)
+        if _chol(mat, N, K6_N, K6_N):
+            _chol_solve(mat, N, K6_N, K6_N, G, ONE)
         else:
             status = CHAIN_SINGULAR
     if status == OK and n_s > 0:
@@ -449,8 +453,8 @@ def evaluate6(
     at the flat state y (:func:`comanip.compiled._kernels.evaluate` for the 6-DoF payload)."""
     n = y.shape[0]
     return _stage6(
-        P, W, y.reshape((1, n)), 0, U, att, dy.reshape((1, n)), 0, F,
-        gshift.reshape((1, gshift.shape[0], gshift.shape[1])), 0,
+        P, W, y.reshape((1, n)), ZERO, U, att, dy.reshape((1, n)), ZERO, F,
+        gshift.reshape((1, gshift.shape[0], gshift.shape[1])), ZERO,
     )  # fmt: skip
 
 
@@ -496,7 +500,7 @@ def step6(
     gs = W.aux[1:2]
     for a in range(n):
         ks[4, a] = y[a]
-    st, info = _stage6(P, W, ks, 4, U, att, ks, 0, F0, gs, 0)
+    st, info = _stage6(P, W, ks, STAGE_ROW, U, att, ks, ZERO, F0, gs, ZERO)
     if st != OK:
         return st, 0, info
     if method == RK4:
@@ -511,8 +515,8 @@ def step6(
                 ks[4, a] = y[a] + h * ks[stage - 1, a]
             for a in range(3):
                 sig[a] = h * s[stage - 1, a]
-            _set_rotation(ks, 4, p, sig, R0, E)
-            st, info = _stage6(P, W, ks, 4, U, att, ks, stage, F0, gs, 0)
+            _set_rotation(ks, STAGE_ROW, p, sig, R0, E)
+            st, info = _stage6(P, W, ks, STAGE_ROW, U, att, ks, stage, F0, gs, ZERO)
             if st != OK:
                 for a in range(N):
                     for b in range(K6):
@@ -527,7 +531,7 @@ def step6(
             y_new[a] = y[a] + h6 * (ks[0, a] + 2.0 * (ks[1, a] + ks[2, a]) + ks[3, a])
         for a in range(3):
             sig[a] = h6 * (s[0, a] + 2.0 * (s[1, a] + s[2, a]) + s[3, a])
-        _set_rotation(y_new.reshape((1, n)), 0, p, sig, R0, E)
+        _set_rotation(y_new.reshape((1, n)), ZERO, p, sig, R0, E)
         return OK, 0, 0.0
     for a in range(n):
         y_new[a] = y[a]
@@ -548,7 +552,7 @@ def step6(
     for a in range(3):
         y_new[p + a] += dt * y_new[p + 12 + a]
         sig[a] = dt * y_new[p + 15 + a]
-    _set_rotation(y_new.reshape((1, n)), 0, p, sig, R0, E)
+    _set_rotation(y_new.reshape((1, n)), ZERO, p, sig, R0, E)
     return OK, 0, 0.0
 
 
