@@ -49,7 +49,7 @@ Status codes returned by the kernels: :data:`OK`, :data:`MASS_NOT_PD` (``info`` 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 from numba import njit
@@ -72,9 +72,10 @@ K = 4  # task dimension of the 4-DoF payload
 # Row indices passed to the shared inner kernels (_evaluate, _finish, _spd_inverse_rcond) as
 # int64 scalars, not int literals: numba compiles a callee once per literal value it is called
 # with, and _evaluate alone is ~30 s of compilation per signature.
-ZERO = np.int64(0)
-ONE = np.int64(1)
-STAGE_ROW = np.int64(4)  # row of the stage array holding the stage state (_advance)
+# (cast: the kernels' parameters are annotated int, which np.int64 is to numba but not to mypy)
+ZERO = cast(int, np.int64(0))
+ONE = cast(int, np.int64(1))
+STAGE_ROW = cast(int, np.int64(4))  # row of the stage array holding the stage state (_advance)
 ARM_RCOND = 1e-4
 """An attached robot whose scaled ``A_i = J_i M_i⁻¹ J_iᵀ`` (scaled by the diagonal of
 ``A_i + W_iᵀ M_o⁻¹ W_i``, so relative to the object's own mobility) has a reciprocal condition

@@ -25,6 +25,7 @@ Params: rows as the 4-DoF ones plus the grasp rotation R_G,i at ``10 nmax + 13 .
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 from numba import njit
@@ -51,7 +52,7 @@ from comanip.compiled._kernels import (
 from comanip.plant_sixdof_kernels import dexp_inv_times, so3_exp, so3_log
 
 K6 = 6
-K6_N = np.int64(K6)  # K6 as an int64 argument (ZERO's reason, compiled._kernels)
+K6_N = cast(int, np.int64(K6))  # K6 as an int64 argument (ZERO's reason, compiled._kernels)
 POSE = 12  # p and R row by row
 TASK_ROW = (0, 1, 2, 5, 6, 3)  # jac row of task row a
 DRIFT_COL = (0, 1, 2, 4, 5, 3)  # vec[i, 0] column of task row a
