@@ -18,8 +18,9 @@ Printed:
    every step recorded) on the Pinocchio backend (Python loop) and on the compiled backend
    (the fused loop of comanip.fused_loop, ``meta["loop"]``), and the compiled backend's Python
    loop for reference, side by side: wall time, real-time factor, the ratio, and the load
-   average beside them; then the fused loop's µs per control step against N (the four_robots
-   scenario's circle layout with N robots, 0.2 s) with the a + b·N fit and R².
+   average beside them (the fused loop: median of 5 runs, with min and max); then the fused
+   loop's µs per control step against N (the four_robots scenario's circle layout with N
+   robots, 0.2 s, best of 5) with the a + b·N fit and R².
 
 N robots (the reference robot, DESIGN §3) hold a 1 kg object at grasps on a circle of radius
 0.5 m, assembled by comanip.robots.assemble, with a consistent non-zero velocity. Best of 5
@@ -54,6 +55,12 @@ RADIUS = 0.5
 DT = 1e-3
 NS = (2, 4, 8, 16, 32, 64)
 PIN_MAX_N = 8
+ACCEPTANCE_REPEATS = {("pinocchio", True): 1, ("compiled", False): 1, ("compiled", True): 5}
+"""Runs per backend in section 5 (the median is reported): the Pinocchio run takes ~35 s; the
+fused loop's 0.3 s run is the one a passing process or a timer tick can spoil."""
+SCALING_REPEATS = 5
+"""Timed runs per N of the fused loop's N scaling (the best is fitted: the fit is about the cost
+of the work, and a run's outliers on a shared machine are interruptions, not work)."""
 
 CHILD = """
 import time
@@ -218,14 +225,19 @@ def acceptance_loop() -> None:
                 load_scenario("brahmi2013", ["scenario.duration=0.01", 'plant.engine="compiled"'])
             )
             run_on_plant(short, short.plant, short.initial_state, fused=fused)
-        t0 = time.perf_counter()
-        r = run_on_plant(built, built.plant, built.initial_state, fused=fused)
-        wall = time.perf_counter() - t0
-        assert r.success, r.message
+        times = []
+        for _ in range(ACCEPTANCE_REPEATS[engine, fused]):
+            t0 = time.perf_counter()
+            r = run_on_plant(built, built.plant, built.initial_state, fused=fused)
+            times.append(time.perf_counter() - t0)
+            assert r.success, r.message
+        wall = float(np.median(times))
         loop = r.meta["loop"]
         walls[f"{engine}/{loop}"] = wall
         load = os.getloadavg()[0]
-        print(f"{engine:>10} {loop:>9} {wall:8.3f} {12.0 / wall:12.1f} {load:11.2f}")
+        spread = f"  (min {min(times):.3f}, max {max(times):.3f}, {len(times)} runs)"
+        print(f"{engine:>10} {loop:>9} {wall:8.3f} {12.0 / wall:12.1f} {load:11.2f}", end="")
+        print(spread if len(times) > 1 else "")
     ratio = walls["pinocchio/python"] / walls["compiled/compiled"]
     print(f"ratio pinocchio / compiled fused: {ratio:.1f}x (acceptance: >= 150x, <= 0.060 s)")
     del run_scenario
@@ -242,7 +254,10 @@ def fused_scaling() -> None:
     robot = '[[robots]]\npreset = "li_ge_wang_2008"\nheading = 1.5707963267948966\n\n'
     head, rest = text.split("[[robots]]", 1)
     rest = rest[rest.index("[payload]") :]
-    print("\nfused closed loop (paper controller, compiled plant) against N: 0.2 s runs")
+    print(
+        "\nfused closed loop (paper controller, compiled plant) against N: 0.2 s runs, "
+        f"best of {SCALING_REPEATS}"
+    )
     print(f"{'N':>3} {'µs/control step':>16} {'x real time':>12}")
     ns, us = [], []
     with tempfile.TemporaryDirectory() as tmp:
@@ -257,9 +272,11 @@ def fused_scaling() -> None:
                     load_scenario(path, ["scenario.duration=0.2", 'plant.engine="compiled"'])
                 )
                 run_on_plant(built, built.plant, built.initial_state)  # warm-up
-                t0 = time.perf_counter()
-                r = run_on_plant(built, built.plant, built.initial_state)
-                wall = time.perf_counter() - t0
+                wall = np.inf
+                for _ in range(SCALING_REPEATS):
+                    t0 = time.perf_counter()
+                    r = run_on_plant(built, built.plant, built.initial_state)
+                    wall = min(wall, time.perf_counter() - t0)
             except Exception as exc:  # a layout the assembly refuses: say so, go on
                 print(f"{n:3d} failed: {exc}")
                 continue
