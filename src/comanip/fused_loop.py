@@ -276,7 +276,10 @@ def fused_segment(
     fint_save = np.empty_like(f_internal)
     res = np.empty((N, pk.K))
     F0 = np.zeros((N, pk.K))
-    U = np.zeros((N, nd.max()))
+    nd_max = 0
+    for i in range(N):
+        nd_max = max(nd_max, nd[i])
+    U = np.zeros((N, nd_max))
     nz = limits.shape[0]
     tau = np.empty(nz)
     friction = np.zeros(nz)
@@ -356,9 +359,10 @@ def fused_segment(
             else:
                 hist_slot = (head + count) % M
                 count += 1
-            hist_row[:] = history[hist_slot]
+            for a in range(size):
+                hist_row[a] = history[hist_slot, a]
+                history[hist_slot, a] = y[a]
             hist_t_saved = history_t[hist_slot]
-            history[hist_slot, :] = y
             history_t[hist_slot] = t
             buffer_state[BS_HEAD] = head
             buffer_state[BS_COUNT] = count
@@ -430,7 +434,8 @@ def fused_segment(
             else:
                 pend_slot = (head + count) % D
                 buffer_state[BS_P_COUNT] = count + 1
-            pend_row[:] = pending[pend_slot]
+            for a in range(nz):
+                pend_row[a] = pending[pend_slot, a]
             for a in range(nz):
                 v = tau[a]
                 tau[a] = pending[head, a] if count == D else 0.0
@@ -522,7 +527,8 @@ def fused_segment(
                 bad = True
                 break
         if bad:  # the Python loop redoes this step and reports it
-            y[:] = y_save
+            for a in range(size):
+                y[a] = y_save[a]
             _restore(theta, f_internal, fint_save, fr, lay[ck.R_THETA_USED, 0], restore_theta)
             _undo_buffers(buffer_state, bs_save, history, history_t, hist_slot, hist_row,
                           hist_t_saved, pending, pend_slot, pend_row)  # fmt: skip
@@ -532,16 +538,20 @@ def fused_segment(
         if Mw > 0:
             head = buffer_state[BS_W_HEAD]
             count = buffer_state[BS_W_COUNT]
+            slot = head if count == Mw else (head + count) % Mw
+            for i in range(N):
+                for a in range(pk.K):
+                    wrench_history[slot, i, a] = F0[i, a]
             if count == Mw:
-                wrench_history[head, :, :] = F0
                 head = (head + 1) % Mw
             else:
-                wrench_history[(head + count) % Mw, :, :] = F0
                 count += 1
             buffer_state[BS_W_HEAD] = head
             buffer_state[BS_W_COUNT] = count
             if count == Mw:
-                f_meas[:, :] = wrench_history[head]
+                for i in range(N):
+                    for a in range(pk.K):
+                        f_meas[i, a] = wrench_history[head, i, a]
                 has_f_meas = 1
             else:
                 has_f_meas = 0
@@ -570,7 +580,9 @@ def _restore(
 ) -> None:  # pragma: no cover
     """The controller's state back as at the start of the step (a handover): f_internal from
     its copy, θ̂ from the frame's theta_used if the controller had updated it."""
-    f_internal[:, :] = fint_save
+    for i in range(f_internal.shape[0]):
+        for a in range(f_internal.shape[1]):
+            f_internal[i, a] = fint_save[i, a]
     if from_frame:
         B, P = theta.shape
         for b in range(B):
@@ -592,12 +604,15 @@ def _undo_buffers(
     pend_row: FloatArray,
 ) -> None:  # pragma: no cover - compiled
     """The stages' buffers back as they were at the start of the step (a handover)."""
-    buffer_state[:] = saved_state
+    for a in range(buffer_state.shape[0]):
+        buffer_state[a] = saved_state[a]
     if hist_slot >= 0:
-        history[hist_slot, :] = hist_row
+        for a in range(history.shape[1]):
+            history[hist_slot, a] = hist_row[a]
         history_t[hist_slot] = hist_t
     if pend_slot >= 0:
-        pending[pend_slot, :] = pend_row
+        for a in range(pending.shape[1]):
+            pending[pend_slot, a] = pend_row[a]
 
 
 @njit(cache=True)
