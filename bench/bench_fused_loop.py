@@ -15,7 +15,8 @@ compiled plant, every step recorded as ``make run`` records it), split into its 
   ``a + b·N`` of the kernel and of the loop's own work (kernel minus plant minus controller);
 * ``--profile``: the Python functions around the kernel by cProfile (one 12 s run);
 * ``--cold``: the first run in a child process with an empty NUMBA_CACHE_DIR (the numba
-  compile of every kernel the run calls), wall and CPU seconds.
+  compile of every kernel the run calls), wall and CPU seconds, and the compile's CPU seconds
+  per function exclusive of its callees' (numba's ``numba:compile`` events).
 
 ``--baseline-src DIR`` measures another source tree (e.g. a worktree of main: ``--baseline-src
 /work/main/src``) in the same run: child processes alternate between DIR and this tree on
@@ -224,7 +225,22 @@ def profile(controller: str) -> None:
 
 
 COLD = """
-import time
+import json, time
+from numba.core import event
+
+# exclusive compile CPU per function: each numba:compile event minus the compiles nested in it
+marks = []
+
+
+class Compiles(event.Listener):
+    def on_start(self, e):
+        marks.append((time.process_time(), str((e.data or {}).get("dispatcher", ""))))
+
+    def on_end(self, e):
+        marks.append((time.process_time(), None))
+
+
+event.register("numba:compile", Compiles())
 c0, t0 = time.process_time(), time.perf_counter()
 from comanip.scenario import load_scenario, with_controller
 from comanip.scenario.build import build
@@ -234,12 +250,24 @@ s, _ = with_controller(load_scenario("brahmi2013", ["plant.engine=compiled",
 b = build(s)
 r = run_on_plant(b, b.plant, b.initial_state)
 assert r.meta["loop"] == "compiled"
-print(time.perf_counter() - t0, time.process_time() - c0)
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+stack, own = [], {}
+for t, name in marks:
+    if name is not None:
+        stack.append([name.split(" at ")[0].replace("CPUDispatcher(<function ", ""), t, 0.0])
+    else:
+        name, start, nested = stack.pop()
+        own[name] = own.get(name, 0.0) + (t - start) - nested
+        if stack:
+            stack[-1][2] += t - start
+print(json.dumps([wall, cpu, own]))
 """
 
 
-def cold(src: str | None) -> tuple[float, float]:
-    """(wall, CPU) s of a first short run in a child with an empty numba cache."""
+def cold(src: str | None) -> tuple[float, float, dict[str, float]]:
+    """(wall s, CPU s, exclusive compile CPU s per function) of a first short run in a child
+    with an empty numba cache; a function's compile excludes the compiles nested in it (its
+    callees'), so the figures add up to the compile's total."""
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = src
@@ -247,8 +275,9 @@ def cold(src: str | None) -> tuple[float, float]:
         env["NUMBA_CACHE_DIR"] = empty
         out = subprocess.run(
             [sys.executable, "-c", COLD], env=env, check=True, capture_output=True, text=True
-        ).stdout.split()
-    return float(out[-2]), float(out[-1])
+        ).stdout
+    wall, cpu, own = json.loads(out.strip().splitlines()[-1])
+    return float(wall), float(cpu), {str(k): float(v) for k, v in own.items()}
 
 
 def child(src: str, args: argparse.Namespace) -> dict[str, Any]:
@@ -380,11 +409,14 @@ def main() -> None:
         for label, src in (("this tree", None), ("baseline", args.baseline_src)):
             if label == "baseline" and src is None:
                 continue
-            wall, cpu = cold(src)
+            wall, cpu, own = cold(src)
             print(
                 f"cold first run ({label}, empty NUMBA_CACHE_DIR): {wall:.1f} s wall, "
-                f"{cpu:.1f} s CPU (load {os.getloadavg()[0]:.2f})"
+                f"{cpu:.1f} s CPU (load {os.getloadavg()[0]:.2f}); compile CPU "
+                f"{sum(own.values()):.1f} s, the largest per function (exclusive of callees):"
             )
+            for name, spent in sorted(own.items(), key=lambda kv: -kv[1])[:15]:
+                print(f"  {spent:6.2f} s  {name}")
 
 
 if __name__ == "__main__":
