@@ -3,11 +3,11 @@
 The loop is the reference scenario of DESIGN §6: the controller at 1 ms with a zero-order hold,
 the plant integrated by RK4 at 1 ms, the robots assembled on the object at rest on the desired
 start (exact initial conditions). Two robots (DESIGN §6) and three (grasps at 0, 2π/3, 4π/3 on a
-circle of radius 0.5). Quick runs cover 0.5 s on the Pinocchio plant; the 12 s runs of the
-reference scenario are marked slow and run on the compiled plant, the same truth model
-(tests/test_compiled_plant.py: equal to the Pinocchio plant to 1e-9 over 1 s, and `comanip compare`
-on both engines): what they test is the controllers' behaviour over the whole scenario, at a
-quarter of the Pinocchio plant's cost.
+circle of radius 0.5). Quick runs cover 0.5 s; the 12 s runs of the reference scenario are marked
+slow. All run on the compiled plant, the same truth model as the Pinocchio plant
+(tests/test_compiled_plant.py: equal to it to 1e-9 over 1 s, and `comanip compare` on both
+engines): what these tests check is the controllers' behaviour (tracking, bounds, adaptation,
+power flows), not the plant, at an eighth of the Pinocchio plant's cost per step.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def run(
     name: str,
     duration: float,
     options: tuple[tuple[str, Any], ...] = (),
-    engine: str = "pinocchio",
+    engine: str = "compiled",
 ) -> Run:
     robots, payload, q = system(n_robots)
     plant = Plant(robots, payload) if engine == "pinocchio" else CompiledPlant(robots, payload)
@@ -169,8 +169,8 @@ def test_closed_loop_power_flows(n_robots: int) -> None:
 def test_reference_12s_paper_adapts_and_beats_fixed() -> None:
     """DESIGN §6: every controller tracks at the 1e-4 m scale; adaptation's benefit shows in z
     and in the final-2-s error (about 1e-7 m against 1e-4 m for fixed estimates)."""
-    paper = run(2, "paper", 12.0, engine="compiled")
-    fixed = run(2, "fixed", 12.0, engine="compiled")
+    paper = run(2, "paper", 12.0)
+    fixed = run(2, "fixed", 12.0)
     assert paper.theta_in_bounds
     assert np.max(np.abs(paper.errors)) < 3e-4
     assert np.max(np.abs(fixed.errors)) < 3e-4
@@ -183,5 +183,5 @@ def test_reference_12s_paper_adapts_and_beats_fixed() -> None:
 
 @pytest.mark.slow
 def test_reference_12s_oracle_below_1e_6() -> None:
-    r = run(2, "oracle", 12.0, engine="compiled")
+    r = run(2, "oracle", 12.0)
     assert np.max(np.abs(r.errors)) < 1e-6
