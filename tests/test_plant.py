@@ -3,6 +3,8 @@ energy, grasp events, singularities (acceptance items 1, 2, 3 and 5 of the plant
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -274,23 +276,33 @@ def no_gravity_start(plant):
     return consistent_velocities(plant, s, rng.normal(size=4) * [0.3, 0.3, 0.1, 0.3])
 
 
+@functools.cache
+def no_gravity_drift(dt):
+    """:func:`energy_drift` of the gravity-free 5 s run at step ``dt`` and its final grasp
+    residual, computed once per process: the 4th-order test and the convergence test below use
+    the same 2 ms and 1 ms runs (a deterministic computation, so sharing it changes nothing)."""
+    plant = reference_plant(gravity=0.0)
+    drift, s = energy_drift(plant, no_gravity_start(plant), 5.0, dt)
+    return drift, float(np.max(np.abs(plant.grasp_residual(s))))
+
+
+@pytest.mark.slow  # about a minute (7500 Pinocchio RK4 steps); the quick subset keeps RK4's
+# 4th order in test_energy_change_equals_actuator_work_with_random_torques
 def test_passive_run_without_gravity_conserves_energy_at_4th_order():
     plant = reference_plant(gravity=0.0)
     s0 = no_gravity_start(plant)
     assert plant.energy(s0).kinetic > 0.1
-    d2, _ = energy_drift(plant, s0, 5.0, 2e-3)
-    d1, s = energy_drift(plant, s0, 5.0, 1e-3)
+    d2, _ = no_gravity_drift(2e-3)
+    d1, residual = no_gravity_drift(1e-3)
     assert d1 < 1e-8
     # RK4: halving dt divides the drift by about 16.
     assert 8.0 < d2 / d1 < 32.0
-    assert np.max(np.abs(plant.grasp_residual(s))) < 1e-9
+    assert residual < 1e-9
 
 
 @pytest.mark.slow
 def test_passive_run_without_gravity_convergence_down_to_half_a_millisecond():
-    plant = reference_plant(gravity=0.0)
-    s0 = no_gravity_start(plant)
-    drifts = [energy_drift(plant, s0, 5.0, dt)[0] for dt in (2e-3, 1e-3, 5e-4)]
+    drifts = [no_gravity_drift(dt)[0] for dt in (2e-3, 1e-3, 5e-4)]
     orders = np.log2(np.array(drifts[:-1]) / np.array(drifts[1:]))
     assert np.all((orders > 3.0) & (orders < 5.0)), (drifts, orders)
 
