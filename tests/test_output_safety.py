@@ -245,10 +245,15 @@ def test_a_failed_save_keeps_the_run_in_a_fallback_folder(
         real(path, write)
 
     monkeypatch.setattr(comanip.results, "_atomic_write", atomic_write)
-    exit_code, _, err = _run("run", str(GOOD), *SHORT, "--out", str(out), "--formats", "png")
+    # The errno reaches only the message (comanip.results does not branch on it), so the
+    # figures' way into the fallback folder is one path: drawn (8 figures) for one errno, not
+    # three times.
+    figures = ["--formats", "png"] if code == errno.ENOSPC else ["--no-plots"]
+    exit_code, _, err = _run("run", str(GOOD), *SHORT, "--out", str(out), *figures)
     assert exit_code == EXIT_SAVE_FALLBACK, err
     folder = _saved_in_fallback(err, fallback_root, out, os.strerror(code))
-    assert len(list((folder / "figures").iterdir())) == 8  # the figures went with the data
+    if code == errno.ENOSPC:
+        assert len(list((folder / "figures").iterdir())) == 8  # the figures went with the data
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["systemp"]
 
