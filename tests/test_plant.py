@@ -262,9 +262,31 @@ def test_object_geometry_agrees_with_the_payload_module():
 # ---------------------------------------------------------------------------- acceptance 1
 
 
+@functools.cache
+def gravity_fall(T):
+    """The passive fall from the reference start (zero torques, RK4 at 1 ms) up to ``T``: the
+    final state, the worst relative energy drift over the run, robot 1's q2 at every instant
+    and whether every ζ stayed finite. A longer fall continues the cached 1 s one: the steps
+    are deterministic functions of the state, so it is the same run as one from t = 0, and the
+    1 s test and the 5 s test below share their first second."""
+    plant = reference_plant()
+    s = plant.initial_state(Q_REF, X_REF)
+    E0 = plant.energy(s).total
+    q2, worst, finite, steps = [s.q[0][4]], 0.0, True, round(T / 1e-3)
+    if T > 1.0:
+        s, worst, q2_prefix, finite = gravity_fall(1.0)
+        q2, steps = list(q2_prefix), steps - 1000
+    for _ in range(steps):
+        s = plant.step(s, zero_tau(plant), 1e-3)
+        q2.append(s.q[0][4])
+        worst = max(worst, abs(plant.energy(s).total - E0) / abs(E0))
+        finite = finite and bool(np.all(np.isfinite(np.concatenate(s.zeta))))
+    return s, worst, tuple(q2), finite
+
+
 def test_passive_fall_with_gravity_conserves_energy_for_1s():
     plant = reference_plant()
-    drift, s = energy_drift(plant, plant.initial_state(Q_REF, X_REF), 1.0, 1e-3)
+    s, drift, _, _ = gravity_fall(1.0)
     assert drift < 1e-8  # measured 1.3e-11
     assert s.X_o[2] < 0.3  # it really fell
     assert np.max(np.abs(plant.grasp_residual(s))) < 1e-9
@@ -307,27 +329,18 @@ def test_passive_run_without_gravity_convergence_down_to_half_a_millisecond():
     assert np.all((orders > 3.0) & (orders < 5.0)), (drifts, orders)
 
 
+@pytest.mark.slow  # 5000 Pinocchio RK4 steps; the quick subset keeps the singular-chain tests
 def test_passive_fall_through_the_double_singularity_twice_for_5s():
     # Both arms fall through q2 = -π/2 together (the closed chain is singular there). The plant
     # either passes through with bounded drift or raises SingularityError with the time; with
     # the default tolerance it passes, and the drift stays at the integrator's level.
     plant = reference_plant()
-    s = plant.initial_state(Q_REF, X_REF)
-    E0 = plant.energy(s).total
-    q2 = [s.q[0][4]]
-    worst = [0.0, 0.0]
-
-    def cb(st):
-        q2.append(st.q[0][4])
-        worst[0] = max(worst[0], abs(plant.energy(st).total - E0) / abs(E0))
-        assert np.all(np.isfinite(np.concatenate(st.zeta)))
-
-    s = run(plant, s, 5.0, 1e-3, callback=cb)
-    worst[1] = float(np.max(np.abs(plant.grasp_residual(s))))
+    s, drift, q2, finite = gravity_fall(5.0)
+    assert finite
     crossings = np.count_nonzero(np.diff(np.sign(np.array(q2) + PI / 2)) != 0)
     assert crossings >= 2
-    assert worst[0] < 1e-8  # measured 1.6e-11
-    assert worst[1] < 1e-9
+    assert drift < 1e-8  # measured 1.6e-11
+    assert float(np.max(np.abs(plant.grasp_residual(s)))) < 1e-9
 
 
 def singular_state(plant, t=3.25):
@@ -434,13 +447,21 @@ class HoldTrajectoryController:
         return tau
 
 
+@functools.cache
 def tracked_run(T):
+    """The stabilised run up to ``T``: final state, worst grasp residual, worst tracking error.
+    The controller is a function of the state alone, so the 12 s run continues the cached 1 s
+    run (the same steps as one from t = 0) and the two tests share their first second."""
     plant = reference_plant()
     s = plant.initial_state(Q_REF, X_REF)
     ctrl = HoldTrajectoryController(plant)
     worst_res = 0.0
     worst_err = 0.0
-    for _ in range(round(T / 1e-3)):
+    steps = round(T / 1e-3)
+    if T > 1.0:
+        s, worst_res, worst_err = tracked_run(1.0)
+        steps -= 1000
+    for _ in range(steps):
         tau = ctrl(s)
         s = plant.step(s, tau, 1e-3)
         worst_res = max(worst_res, float(np.max(np.abs(plant.grasp_residual(s)))))
