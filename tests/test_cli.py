@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from comanip.cli import main
+from comanip.plots import FIGURES
 from comanip.results import FILES, load_result
 
 DATA = Path(__file__).parent / "data"
@@ -163,7 +164,9 @@ def test_plot_redraws_the_figures_of_a_result(tmp_path: Path) -> None:
     assert not (out_dir / "figures").exists()
     code, out, _ = _run("plot", str(out_dir), "--formats", "pdf")
     assert code == 0 and out.startswith("wrote 8 figure files")
-    assert (out_dir / "figures" / "fig4_tracking.pdf").is_file()
+    # every figure, as PDF only (tests/test_fast_run.py checks that the default is PNG only)
+    names = sorted(p.name for p in (out_dir / "figures").iterdir())
+    assert names == sorted(f"{n}.pdf" for n in FIGURES)
     code, _, err = _run("plot", str(tmp_path / "nothing"))
     assert code == 2 and "not a comanip result directory" in err
     code, _, err = _run("plot", str(out_dir), "--formats", "gif")

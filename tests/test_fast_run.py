@@ -62,13 +62,13 @@ def test_run_writes_png_figures_by_default_and_pdf_on_request(tmp_path: Path) ->
 
 
 def test_plot_pdf_only_on_request(short_run: Path) -> None:
+    """``comanip plot`` draws PNG only by default; ``--formats pdf`` draws every figure as PDF
+    only: tests/test_cli.py::test_plot_redraws_the_figures_of_a_result (drawing the same 8 PDFs
+    of a 10 ms run here again would only repeat it)."""
     code, _, err = _run("plot", str(short_run), "--jobs", "1")
     assert code == 0, err
     assert {p.suffix for p in (short_run / "figures").iterdir()} == {".png"}
-    code, _, err = _run("plot", str(short_run), "--formats", "pdf")
-    assert code == 0, err
-    pdfs = sorted(p.stem for p in (short_run / "figures").glob("*.pdf"))
-    assert pdfs == sorted(FIGURES)
+    assert sorted(p.stem for p in (short_run / "figures").iterdir()) == sorted(FIGURES)
 
 
 def _pixels(png: bytes) -> np.ndarray:
