@@ -50,8 +50,14 @@ def test_a_signal_during_the_run_saves_the_data_and_exits_128_plus_signal(
         assert p.returncode == code, (p.returncode, p.stderr)
         assert "Traceback" not in p.stderr and "internal error" not in p.stderr, p.stderr
         m = _INTERRUPTED.search(p.stderr)
-        if m is not None:
+        if m is not None and float(m.group(2)) > 0.0:
             break
+        if m is not None:
+            # Stopped at its very first step (start-up took the whole wait on a loaded
+            # machine): a clean stop, but not one mid-run; try again later into the run.
+            assert (out / "result.npz").exists(), p.stderr
+            after *= 2.0
+            continue
         # The signal came before the loop started (a slow start-up on a loaded machine): that
         # too must end cleanly, with nothing half-written; try again later into the run.
         assert f"interrupted by {name}" in p.stderr, p.stderr
