@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -100,21 +101,55 @@ def circle(n: int, cls: Any) -> tuple[Any, PlantState]:
     return plant, plant.initial_state(q, X_o, zeta, V_o)
 
 
+def _timed_child(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
+    """Run a child process; its wall time, its user CPU time (with its own children's) and its
+    stdout."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime
+    t0 = time.perf_counter()
+    out = subprocess.run(args, env=env, capture_output=True, text=True, check=True).stdout
+    wall = time.perf_counter() - t0
+    return wall, resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime - before, out
+
+
 def compile_times() -> None:
+    """Issue 12's first-run compile time: (a) the plant alone (a child importing, building a
+    plant, one step, project_velocities, energy) and (b) a true first run, ``comanip run
+    brahmi2013`` for 0.1 s without figures (plant, controller, fused loop and everything the
+    command line compiles), each on an empty NUMBA_CACHE_DIR and then again on the cache it
+    filled (warm): process wall time and user CPU time."""
     env = dict(os.environ)
+    rows = []
     with tempfile.TemporaryDirectory() as cache:
         env["NUMBA_CACHE_DIR"] = cache  # the child's own empty cache: a true first run
-        rows = []
         for label in ("first run (compile)", "warm (cached)"):
-            t0 = time.perf_counter()
-            out = subprocess.run(
-                [sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, check=True
-            ).stdout.split()
-            rows.append((label, time.perf_counter() - t0, float(out[0]), float(out[1])))
-    print("\nnumba compilation (child process, 2 reference robots)")
-    print(f"{'':22} {'process s':>10} {'import+build+step s':>20} {'first step s':>13}")
-    for label, wall, inner, first in rows:
-        print(f"{label:22} {wall:10.2f} {inner:20.2f} {first:13.2f}")
+            wall, user, out = _timed_child([sys.executable, "-c", CHILD], env)
+            inner, first = (float(v) for v in out.split())
+            rows.append((label, wall, user, inner, first))
+    print(
+        "\nnumba compilation, plant alone (child process, 2 reference robots; "
+        f"load {os.getloadavg()[0]:.2f})"
+    )
+    print(
+        f"{'':22} {'process s':>10} {'user CPU s':>11} {'import+build+step s':>20} "
+        f"{'first step s':>13}"
+    )
+    for label, wall, user, inner, first in rows:
+        print(f"{label:22} {wall:10.2f} {user:11.2f} {inner:20.2f} {first:13.2f}")
+    runs = []
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out_dir:
+        env["NUMBA_CACHE_DIR"] = cache
+        run = [sys.executable, "-m", "comanip", "run", "brahmi2013", "--quiet", "--no-plots",
+               "--set", "scenario.duration=0.1", "--out", out_dir]  # fmt: skip
+        for label in ("first run (compile)", "warm (cached)"):
+            wall, user, _ = _timed_child(run, env)
+            runs.append((label, wall, user))
+    print(
+        f"\nfirst `comanip run brahmi2013` (0.1 s, --no-plots, empty numba cache, then warm; "
+        f"load {os.getloadavg()[0]:.2f})"
+    )
+    print(f"{'':22} {'process s':>10} {'user CPU s':>11}")
+    for label, wall, user in runs:
+        print(f"{label:22} {wall:10.2f} {user:11.2f}")
 
 
 def step_us(plant: Any, state: PlantState) -> float:

@@ -630,8 +630,11 @@ def test_6dof_accelerations_and_wrenches_equal_pinocchio_at_random_states(name):
         # which path the solve took (the dense fallback for an ill-conditioned A_i)
         y = cpl._pack(s)
         P, W = cpl.kernel_params, cpl.kernel_workspace
+        kern._terms(
+            P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, y.reshape(1, -1), 0, 0, N, True
+        )  # the robot terms _evaluate6 works on (its callers compute them first)
         st, _ = kern6._evaluate6(
-            P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S,
+            P.ints, P.rows, P.glob, W.rob, W.jac, W.vec, W.mat, W.glob, W.S,
             y.reshape(1, -1), 0, cpl._inputs(tau), cpl._att(s.attached),
             np.empty((1, y.size)), 0, np.zeros((N, 6)), W.aux[1:2], 0,
         )  # fmt: skip
@@ -798,8 +801,11 @@ def test_6dof_one_arm_at_its_wrist_singularity_takes_the_dense_fallback_and_equa
         tau = [rng.normal(size=r.n_dof) * 5.0 for r in ref.robots]
         y = cpl._pack(s)
         P, W = cpl.kernel_params, cpl.kernel_workspace
+        kern._terms(
+            P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, y.reshape(1, -1), 0, 0, 2, True
+        )  # the robot terms _evaluate6 works on (its callers compute them first)
         st, n_s = kern6._evaluate6(
-            P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S,
+            P.ints, P.rows, P.glob, W.rob, W.jac, W.vec, W.mat, W.glob, W.S,
             y.reshape(1, -1), 0, cpl._inputs(tau), cpl._att(s.attached),
             np.empty((1, y.size)), 0, np.zeros((2, 6)), W.aux[1:2], 0,
         )  # fmt: skip

@@ -31,13 +31,16 @@ not from Pinocchio or the controllers):
   ``F_b = m_b (a_c,b − g)``, ``N_b = I_b α_b + ω_b × I_b ω_b`` moved to O_p and summed from the
   tip down, ``b_j = s_jᵀ (N^c_{β(j)}, F^c_{β(j)})``.
 
-Compiled structure (run time and compile time, measured): one evaluation is
-:func:`_evaluate` (the robots and the elimination), then :func:`_finish` (wrenches and ζ̇),
-neither calling another compiled function (the per-robot recursion is inlined by numba, the
-4×4 algebra is straight-line scalar code LLVM keeps in registers), because a call's error
-path keeps numba from pruning the reference counts of every array argument of the caller (an
-atomic operation each, at every call); the dense fallback runs between the two, called by
-the integrator (:func:`_fallback`) only when :func:`_evaluate` returns :data:`FALLBACK`.
+Compiled structure (run time and compile time, measured): one evaluation is :func:`_terms`
+(the per-robot recursion of every robot), :func:`_evaluate` (the elimination), then
+:func:`_finish` (wrenches and ζ̇), none calling another compiled function (the 4×4 algebra is
+straight-line scalar code, inlined, that LLVM keeps in registers), because a call's error path
+keeps numba from pruning the reference counts of every array argument of the caller (an
+atomic operation each, at every call); the integrator calls them in turn (its own counts are
+kept anyway: once per call of it, not per stage), and the dense fallback between the last two
+(:func:`_fallback`) only when :func:`_evaluate` returns :data:`FALLBACK`. The recursion is
+compiled once, in :func:`_terms`, which every kernel needing the robot terms calls: an
+``inline="always"`` copy in each was a full pass through numba's front end apiece.
 The integrators' loop over steps is inside one function (:func:`_advance`), so its arguments
 are counted once per call. The wrappers taking the Params/Workspace tuples only unpack them.
 
@@ -428,10 +431,39 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     """Reduced dynamics (M_r, b_r of eq. (1)), task Jacobian J, drift J̇ζ, grasp pose and
     potential energy of robot i at the flat state y, into W.rob[i] (M_r), W.jac[i] (J, b_r) and
     W.vec[i] (J̇ζ, pose, potential energy): :func:`_robot_terms`."""
-    _robot_terms(
-        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, y.reshape((1, y.shape[0])), 0,
-        False,
+    _terms(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, y.reshape((1, y.shape[0])), ZERO, i,
+        i + 1, False,
     )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _terms(
+    ints: np.ndarray,
+    rows: np.ndarray,
+    glob: np.ndarray,
+    bd: np.ndarray,
+    M: np.ndarray,
+    J: np.ndarray,
+    vec: np.ndarray,
+    ys: np.ndarray,
+    yr: int,
+    i0: int,
+    i1: int,
+    six: bool,
+) -> None:  # pragma: no cover - compiled
+    """:func:`_robot_terms` of robots i0 .. i1 − 1 at the state ys[yr]: the one compiled copy of
+    the per-robot recursion (per literal ``six``), which every kernel needing the robot terms
+    calls (:func:`_advance` and :func:`evaluate` before :func:`_evaluate`, :func:`robot_terms`,
+    the 6-DoF kernels). Inlined (``inline="always"``) into each of them it was a full copy
+    through numba's front end each (~9 s of compilation apiece; a cProfile of the plant's
+    compile puts the IR inliner's deep copies of the callee's IR and the SSA reconstruction of
+    the grown caller among the largest costs); out of line here it costs no reference
+    counting: its callers already make calls with these arrays (their counts are kept anyway,
+    once per call of them: bench/bench_plant.py --refcounts, unchanged) and it calls nothing
+    itself."""
+    for i in range(i0, i1):
+        _robot_terms(ints, rows, glob, bd, M, J, vec, i, ys, yr, six)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -964,8 +996,12 @@ def evaluate(
     n = y.shape[0]
     ys = y.reshape((1, n))
     dys = dy.reshape((1, n))
+    _terms(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, ys, ZERO, ZERO, P.ints.shape[0],
+        False,
+    )  # fmt: skip
     st, info = _evaluate(
-        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, ys, ZERO, U,
+        P.ints, P.rows, P.glob, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, ys, ZERO, U,
         att, dys, ZERO, F, gshift.reshape((1, gshift.shape[0], gshift.shape[1])), ZERO,
     )  # fmt: skip
     n_s = 0
@@ -981,7 +1017,6 @@ def _evaluate(
     ints: np.ndarray,
     rows: np.ndarray,
     pay: np.ndarray,
-    bd: np.ndarray,
     rob: np.ndarray,
     jac: np.ndarray,
     vec: np.ndarray,
@@ -1000,7 +1035,8 @@ def _evaluate(
 ) -> tuple[int, float]:  # pragma: no cover - compiled
     """:func:`evaluate` at the state ``ys[yr]`` into ``dys[dr]``, on the members of Params and
     Workspace (the integrators pass rows of the stage array: no views, whose reference counts
-    would be atomic operations at every stage).
+    would be atomic operations at every stage), after the caller's :func:`_terms` of every
+    robot at the same state (M_r, J, b_r, J̇ζ and the grasp pose in rob, jac and vec).
 
     Per robot, one pass over the rows r of M = L Lᵀ gives L's row r (Cholesky–Banachiewicz),
     the rows r of ``Y = L⁻¹Jᵀ`` and ``z = L⁻¹(u − b)`` (forward substitution) and their
@@ -1047,7 +1083,6 @@ def _evaluate(
     for i in range(N):
         if status != OK:
             continue
-        _robot_terms(ints, rows, pay, bd, rob, jac, vec, i, ys, yr, False)
         n = ints[i, 0]
         nd = n + 2
         o = ints[i, 1]
@@ -1533,8 +1568,9 @@ def _advance(
                 h = dt if stage == 3 else 0.5 * dt
                 for a in range(n):
                     ks[4, a] = y[a] + h * ks[stage - 1, a]
+            _terms(ints, rows, pay, bd, rob, jac, vec, ks, STAGE_ROW, ZERO, N, False)
             st, inf = _evaluate(
-                ints, rows, pay, bd, rob, jac, vec, mat, G, S, ks, STAGE_ROW, U, att, ks, stage,
+                ints, rows, pay, rob, jac, vec, mat, G, S, ks, STAGE_ROW, U, att, ks, stage,
                 F0, aux, ONE,
             )  # fmt: skip
             n_s = 0
@@ -1588,8 +1624,10 @@ def _advance(
 @njit(cache=True, error_model="numpy")
 def all_robot_terms(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: no cover
     """:func:`robot_terms` of every robot (for energy, Jacobians, poses and reports)."""
-    for i in range(P.ints.shape[0]):
-        robot_terms(P, W, i, y)
+    _terms(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, y.reshape((1, y.shape[0])), ZERO,
+        ZERO, P.ints.shape[0], False,
+    )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,10 +1,12 @@
 r"""Numba kernels of the compiled plant for a 6-DoF payload (formulation: :mod:`comanip.compiled`,
 "A 6-DoF payload"; the model is :class:`comanip.plant.SixDofPlant`'s, eqs. (5), (6)).
 
-The per-robot terms are :func:`comanip.compiled._kernels._robot_terms` with its ``six`` rows (one
-recursion for both payloads); this module adds the free object on R³ × SO(3), the 6-row welds,
-the elimination onto the payload with 6×6 blocks, and the RKMK RK4 step on SO(3) of the
-Pinocchio plant (same stages, same chart, the SO(3) maps of :mod:`comanip.plant_sixdof_kernels`).
+The per-robot terms are :func:`comanip.compiled._kernels._robot_terms` with its ``six`` rows
+(one recursion for both payloads, compiled once per payload kind in
+:func:`comanip.compiled._kernels._terms`, which every kernel here calls); this module adds the
+free object on R³ × SO(3), the 6-row welds, the elimination onto the payload with 6×6 blocks,
+and the RKMK RK4 step on SO(3) of the Pinocchio plant (same stages, same chart, the SO(3) maps
+of :mod:`comanip.plant_sixdof_kernels`).
 
 Flat state: ``y = [q_1, ζ_1, ..., q_N, ζ_N, p, R row by row, v, ω]`` (the Pinocchio plant's).
 Task rows, linear first as Pinocchio's: ``(x, y, z, ω_x, ω_y, ω_z)``; the recursion's rows are
@@ -46,8 +48,8 @@ from comanip.compiled._kernels import (
     _chol,
     _chol_solve,
     _fallback,
-    _robot_terms,
     _spd_inverse_rcond,
+    _terms,
 )
 from comanip.plant_sixdof_kernels import dexp_inv_times, so3_exp, so3_log
 
@@ -104,7 +106,6 @@ def _evaluate6(
     ints: np.ndarray,
     rows: np.ndarray,
     pay: np.ndarray,
-    bd: np.ndarray,
     rob: np.ndarray,
     jac: np.ndarray,
     vec: np.ndarray,
@@ -121,13 +122,14 @@ def _evaluate6(
     gs: np.ndarray,
     gr: int,
 ) -> tuple[int, float]:  # pragma: no cover - compiled
-    """:func:`comanip.compiled._kernels._evaluate` for the 6-DoF payload: per robot the terms,
-    one Cholesky pass giving L, ``Y = L⁻¹Jᵀ``, ``z = L⁻¹(u − b)``, ``A_i = YᵀY`` and
-    ``c_i = Yᵀz − γ_i`` (eq. 6), A_i⁻¹ and its condition (scaled by ``diag(A_i + W_iᵀ M_o⁻¹
-    W_i)``); the eliminated robots' ``W_i A_i⁻¹ W_iᵀ`` and ``W_i A_i⁻¹ c_i`` summed into the
-    payload's ``K = M_o + Σ ...`` and ``r = −b_o + Σ ...`` (eq. 5: ``M_o = blockdiag(m I,
-    R I_c Rᵀ)``, ``b_o = (0, 0, m g, ω × R I_c Rᵀ ω)``), K a = r solved into G[1]. Returns (OK, 0),
-    (FALLBACK, n_s) or a failure, as the 4-DoF kernel."""
+    """:func:`comanip.compiled._kernels._evaluate` for the 6-DoF payload, after the caller's
+    :func:`comanip.compiled._kernels._terms` of every robot: per robot one Cholesky pass giving
+    L, ``Y = L⁻¹Jᵀ``, ``z = L⁻¹(u − b)``, ``A_i = YᵀY`` and ``c_i = Yᵀz − γ_i`` (eq. 6), A_i⁻¹
+    and its condition (scaled by ``diag(A_i + W_iᵀ M_o⁻¹ W_i)``); the eliminated robots' ``W_i
+    A_i⁻¹ W_iᵀ`` and ``W_i A_i⁻¹ c_i`` summed into the payload's ``K = M_o + Σ ...`` and ``r =
+    −b_o + Σ ...`` (eq. 5: ``M_o = blockdiag(m I, R I_c Rᵀ)``, ``b_o = (0, 0, m g, ω × R I_c Rᵀ
+    ω)``), K a = r solved into G[1]. Returns (OK, 0), (FALLBACK, n_s) or a failure, as the 4-DoF
+    kernel."""
     N = ints.shape[0]
     nmax = ints.shape[1] - 2
     base_t = 10 * nmax + 5
@@ -177,7 +179,6 @@ def _evaluate6(
     for i in range(N):
         if status != OK:
             continue
-        _robot_terms(ints, rows, pay, bd, rob, jac, vec, i, ys, yr, True)
         n = ints[i, 0]
         nd = n + 2
         o = ints[i, 1]
@@ -426,9 +427,11 @@ def _stage6(
     gs: np.ndarray,
     gr: int,
 ) -> tuple[int, float]:  # pragma: no cover - compiled
-    """One evaluation: :func:`_evaluate6`, the dense fallback if needed, :func:`_finish6`."""
+    """One evaluation: the robots' terms (:func:`comanip.compiled._kernels._terms`),
+    :func:`_evaluate6`, the dense fallback if needed, :func:`_finish6`."""
+    _terms(P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, ys, yr, ZERO, P.ints.shape[0], True)
     st, info = _evaluate6(
-        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, ys, yr, U, att,
+        P.ints, P.rows, P.glob, W.rob, W.jac, W.vec, W.mat, W.glob, W.S, ys, yr, U, att,
         dys, dr, F, gs, gr,
     )  # fmt: skip
     n_s = 0
@@ -561,16 +564,19 @@ def step6(
 def all_robot_terms6(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: no cover
     """:func:`comanip.compiled._kernels.all_robot_terms` with the 6-DoF rows (a separate kernel:
     the 4-DoF one compiles without them)."""
-    ys = y.reshape((1, y.shape[0]))
-    for i in range(P.ints.shape[0]):
-        _robot_terms(P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, ys, 0, True)
+    _terms(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, y.reshape((1, y.shape[0])), ZERO,
+        ZERO, P.ints.shape[0], True,
+    )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
 def robot_terms6(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # pragma: no cover
     """:func:`comanip.compiled._kernels.robot_terms` with the 6-DoF rows."""
-    ys = y.reshape((1, y.shape[0]))
-    _robot_terms(P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, ys, 0, True)
+    _terms(
+        P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, y.reshape((1, y.shape[0])), ZERO, i,
+        i + 1, True,
+    )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
@@ -596,9 +602,7 @@ def grasp_residuals6(
             out[i, a] = 0.0
         if att[i] == 0:
             continue
-        _robot_terms(
-            P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, i, ys, 0, True
-        )  # fmt: skip
+        _terms(P.ints, P.rows, P.glob, W.body, W.rob, W.jac, W.vec, ys, ZERO, i, i + 1, True)
         for a in range(3):
             r = (
                 Rm[a, 0] * P.rows[i, base_t + 6, 0]
