@@ -3,9 +3,11 @@ Pinocchio plant (comanip.plant) in the same run.
 
 Printed:
 
-1. numba compilation: the first run's compile time (a child process with an empty numba cache
+1. numba compilation: the plant's compile time (a child process with an empty numba cache
    directory: import, build a plant, one step) and the warm load time (a second child on the
-   filled cache), each as wall time of the whole child and of the first step alone;
+   filled cache), each as wall time of the whole child and of the first step alone, and user
+   CPU; then a true first run (``comanip run brahmi2013`` for 0.1 s without figures: the plant,
+   the controller and the fused loop compiled), cold and warm, wall and user CPU;
 2. per-step µs of one RK4 plant step (1 ms) for both backends through the public API
    (``Plant.step``), their ratio, and the compiled kernel alone
    (``_kernels.plant_advance`` over 1000 steps: no Python per step);
