@@ -10,6 +10,10 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev,viz,mujoco,robots,study]'
+	# The editable install leaves src/ without bytecode, and where PYTHONDONTWRITEBYTECODE is
+	# set (these machines set it) every process compiles comanip's sources again at import:
+	# ~0.3-0.5 s per `comanip` command, pytest worker and Dask worker.
+	$(PY) -m compileall -q src
 	# Compile the numba kernels into their on-disk cache once, here: otherwise the first
 	# `make run` pays for it, and under `make test` every pytest worker compiles the same
 	# kernels at the same time.
