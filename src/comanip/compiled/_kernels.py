@@ -61,6 +61,13 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+FASTMATH = {"contract"}
+"""numba's fast-math flags of every plant kernel: only ``contract``, which lets LLVM fuse a
+multiply and an add into one FMA instruction (one rounding instead of two: results move in the
+last bits; 10 % less time per plant step, bench/bench_fused_loop.py --baseline-src). Not
+``nnan``/``ninf`` (the guards test for NaN and ±inf) nor ``reassoc`` (it would reorder the
+sums, and measured no faster)."""
+
 OK = 0
 MASS_NOT_PD = 1
 CHAIN_SINGULAR = 2
@@ -155,7 +162,7 @@ V_POT = 4  # row of Workspace.vec holding the potential energy (column 0)
 # ------------------------------------------------------------------ small dense linear algebra
 # The matrices live in 3-D scratch arrays and are addressed as A[i, r0 + row, col]: no views
 # are created on the hot path (each is a struct with a reference count to update).
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _chol(A: np.ndarray, i: int, r0: int, n: int) -> bool:  # pragma: no cover - compiled
     """In-place Cholesky factor (lower triangle) of the n×n block A[i, r0:r0+n, :n]; False if
     not positive definite (then the block is partly overwritten)."""
@@ -177,7 +184,7 @@ def _chol(A: np.ndarray, i: int, r0: int, n: int) -> bool:  # pragma: no cover -
     return ok
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _chol_solve(
     L: np.ndarray, i: int, r0: int, n: int, X: np.ndarray, xr: int
 ) -> None:  # pragma: no cover - compiled
@@ -195,7 +202,7 @@ def _chol_solve(
         X[xr, r] = s / L[i, r0 + r, r]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _spd_inverse_rcond(A: np.ndarray, i: int, n: int) -> float:  # pragma: no cover - compiled
     """Inverse of the SPD n×n matrix in A[i, 0:n, :n] by scaled Cholesky, written to
     A[i, n:2n, :n], and the reciprocal condition number (1-norm, exact) of the scaled matrix
@@ -265,7 +272,7 @@ def _spd_inverse_rcond(A: np.ndarray, i: int, n: int) -> float:  # pragma: no co
 
 
 # ------------------------------------------------------------------ one robot
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _joint(
     rows: np.ndarray,
     i: int,
@@ -370,7 +377,7 @@ def _joint(
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _tip(
     rows: np.ndarray,
     i: int,
@@ -411,7 +418,7 @@ def _tip(
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _to_world(
     x: float, y: float, c: float, s: float, ex: float, ey: float, ez: float, yc: float, ys: float
 ) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
@@ -426,7 +433,7 @@ def _to_world(
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # pragma: no cover
     """Reduced dynamics (M_r, b_r of eq. (1)), task Jacobian J, drift J̇ζ, grasp pose and
     potential energy of robot i at the flat state y, into W.rob[i] (M_r), W.jac[i] (J, b_r) and
@@ -437,7 +444,7 @@ def robot_terms(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # prag
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _terms(
     ints: np.ndarray,
     rows: np.ndarray,
@@ -466,7 +473,7 @@ def _terms(
         _robot_terms(ints, rows, glob, bd, M, J, vec, i, ys, yr, six)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _robot_terms(
     ints: np.ndarray,
     rows: np.ndarray,
@@ -777,7 +784,7 @@ def _robot_terms(
             vec[i, 6, b] = R20 * t0 + R21 * t1 + R22 * t2
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _grasp_pose(
     ints: np.ndarray, rows: np.ndarray, i: int, y: np.ndarray
 ) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
@@ -806,12 +813,12 @@ def _grasp_pose(
 
 
 # ------------------------------------------------------------------ the closed chain
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _wrap(e: float) -> float:  # pragma: no cover - compiled
     return (e + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _spd4_inverse_rcond(
     a00: float,
     a10: float,
@@ -926,7 +933,7 @@ def _spd4_inverse_rcond(
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _spd4_solve(
     k00: float,
     k10: float,
@@ -977,7 +984,7 @@ def _spd4_solve(
     return x0, x1, x2, x3, ok
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def evaluate(
     P: Params,
     W: Workspace,
@@ -1012,7 +1019,7 @@ def evaluate(
     return st, info
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _evaluate(
     ints: np.ndarray,
     rows: np.ndarray,
@@ -1280,7 +1287,7 @@ def _evaluate(
     return status, info
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _fallback(
     mat: np.ndarray,
     vec: np.ndarray,
@@ -1305,7 +1312,7 @@ def _fallback(
     return status, info, n_s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _finish(
     ints: np.ndarray,
     rob: np.ndarray,
@@ -1378,7 +1385,7 @@ def _finish(
     return OK if finite else NOT_FINITE
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _dense_fallback(
     mat: np.ndarray,
     vec: np.ndarray,
@@ -1475,7 +1482,7 @@ def _dense_fallback(
 
 
 # ------------------------------------------------------------------ integration
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def step(
     P: Params,
     W: Workspace,
@@ -1497,7 +1504,7 @@ def step(
     return status, stage, info
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def plant_advance(
     P: Params,
     W: Workspace,
@@ -1520,7 +1527,7 @@ def plant_advance(
     return status, done, info
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _advance(
     ints: np.ndarray,
     rows: np.ndarray,
@@ -1621,7 +1628,7 @@ def _advance(
     return status, failed, done, info
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def all_robot_terms(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: no cover
     """:func:`robot_terms` of every robot (for energy, Jacobians, poses and reports)."""
     _terms(
@@ -1630,7 +1637,7 @@ def all_robot_terms(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: 
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def grasp_residuals(
     P: Params, W: Workspace, y: np.ndarray, att: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled

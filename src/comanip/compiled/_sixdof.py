@@ -36,6 +36,7 @@ from comanip.compiled._kernels import (
     ARM_RCOND,
     CHAIN_SINGULAR,
     FALLBACK,
+    FASTMATH,
     MASS_NOT_PD,
     NOT_FINITE,
     OK,
@@ -61,7 +62,7 @@ DRIFT_COL = (0, 1, 2, 4, 5, 3)  # vec[i, 0] column of task row a
 G_I = 12  # offset of I_c in Params.glob (I_c⁻¹ follows at 21)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _skew(r0: float, r1: float, r2: float, a: int, b: int) -> float:  # pragma: no cover
     """Entry (a, b) of S(r) (``S(r) x = r × x``)."""
     if a == 0:
@@ -71,7 +72,7 @@ def _skew(r0: float, r1: float, r2: float, a: int, b: int) -> float:  # pragma: 
     return -r1 if b == 0 else (r0 if b == 1 else 0.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _object(
     pay: np.ndarray,
     ys: np.ndarray,
@@ -101,7 +102,7 @@ def _object(
             Iwi[a, b] = si
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _evaluate6(
     ints: np.ndarray,
     rows: np.ndarray,
@@ -339,7 +340,7 @@ def _evaluate6(
     return status, info
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _finish6(
     ints: np.ndarray,
     rob: np.ndarray,
@@ -413,7 +414,7 @@ def _finish6(
     return OK if finite else NOT_FINITE
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _stage6(
     P: Params,
     W: Workspace,
@@ -442,7 +443,7 @@ def _stage6(
     return st, info
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def evaluate6(
     P: Params,
     W: Workspace,
@@ -462,7 +463,7 @@ def evaluate6(
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _set_rotation(
     ys: np.ndarray, yr: int, p: int, sigma: np.ndarray, R0: np.ndarray, E: np.ndarray
 ) -> None:  # pragma: no cover - compiled
@@ -473,7 +474,7 @@ def _set_rotation(
             ys[yr, p + 3 + 3 * a + b] = E[a, 0] * R0[0, b] + E[a, 1] * R0[1, b] + E[a, 2] * R0[2, b]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def step6(
     P: Params,
     W: Workspace,
@@ -560,7 +561,7 @@ def step6(
     return OK, 0, 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def all_robot_terms6(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma: no cover
     """:func:`comanip.compiled._kernels.all_robot_terms` with the 6-DoF rows (a separate kernel:
     the 4-DoF one compiles without them)."""
@@ -570,7 +571,7 @@ def all_robot_terms6(P: Params, W: Workspace, y: np.ndarray) -> None:  # pragma:
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def robot_terms6(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # pragma: no cover
     """:func:`comanip.compiled._kernels.robot_terms` with the 6-DoF rows."""
     _terms(
@@ -579,7 +580,7 @@ def robot_terms6(P: Params, W: Workspace, i: int, y: np.ndarray) -> None:  # pra
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def grasp_residuals6(
     P: Params, W: Workspace, y: np.ndarray, att: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled

@@ -57,6 +57,12 @@ from numpy.typing import NDArray
 from comanip.rigid_body import N_PARAMETERS
 from comanip.robots.description import MobileManipulator
 
+FASTMATH = {"contract"}
+"""numba's fast-math flags of the controller's kernels: only ``contract`` (a multiply and an
+add fused into one FMA: results move in the last bits; the plant's kernels use the same flag,
+compiled._kernels.FASTMATH, declared there separately: the two sides share no code). Not
+``nnan``/``ninf``: the kernels test for NaN and ±inf."""
+
 __all__ = [
     "Chains",
     "Packed",
@@ -444,7 +450,7 @@ def pack_safe_stop(
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _ut(
     b: FloatArray,
     oR: int,
@@ -473,7 +479,7 @@ def _ut(
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _u(
     b: FloatArray,
     oR: int,
@@ -498,7 +504,7 @@ def _u(
     return f0, f1, f2, r1 * f2 - r2 * f1 + n0, r2 * f0 - r0 * f2 + n1, r0 * f1 - r1 * f0 + n2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _invert(W: FloatArray, oA: int, oM: int, out: FloatArray, oO: int) -> bool:  # pragma: no cover
     """Gauss-Jordan inverse with partial pivoting of the 4 x 4 matrix at W[oA:oA + 16] (rows
     contiguous) into out[oO:oO + 16], on the tableau W[oM:oM + 32]; False if singular."""
@@ -538,7 +544,7 @@ def _invert(W: FloatArray, oA: int, oM: int, out: FloatArray, oO: int) -> bool: 
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _sym_eig_extremes(W: FloatArray, oA: int, oM: int) -> tuple[float, float]:  # pragma: no cover
     """Largest and smallest eigenvalue of the symmetric 4 x 4 matrix at W[oA:oA + 16] (cyclic
     Jacobi on a copy at W[oM:oM + 16])."""
@@ -583,7 +589,7 @@ def _sym_eig_extremes(W: FloatArray, oA: int, oM: int) -> tuple[float, float]:  
     return hi, lo
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH, inline="always")
 def _wrap(a: float) -> float:  # pragma: no cover
     """comanip.spatial.wrap_angle: to [-π, π)."""
     w = (a + np.pi) % (2.0 * np.pi) - np.pi
@@ -597,7 +603,7 @@ def _wrap(a: float) -> float:  # pragma: no cover
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _kinematics(
     lay: IntArray, ib: IntArray, fb: FloatArray, fr: FloatArray, i: int
 ) -> None:  # pragma: no cover
@@ -745,7 +751,7 @@ def _kinematics(
             fr[o + 3 * ndm] = z2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _right_inverse(
     lay: IntArray, fb: FloatArray, fr: FloatArray, i: int, nd: int
 ) -> float:  # pragma: no cover
@@ -803,7 +809,7 @@ def _right_inverse(
     return cond
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _required(
     lay: IntArray,
     ib: IntArray,
@@ -938,7 +944,7 @@ def _required(
         fb[o], fb[o + 1], fb[o + 2], fb[o + 3], fb[o + 4], fb[o + 5] = y0, y1, y2, y3, y4, y5
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _backward(
     lay: IntArray,
     ib: IntArray,
@@ -1003,7 +1009,7 @@ def _backward(
         fr[ou + 2 + j] = fb[a] * fr[o] + fb[a + 1] * fr[o + 1] + fb[a + 2] * fr[o + 2]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _actuate(
     lay: IntArray, ib: IntArray, fb: FloatArray, fr: FloatArray, i: int
 ) -> None:  # pragma: no cover
@@ -1020,7 +1026,7 @@ def _actuate(
         fr[ot + j] = fr[ou + j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _gravity_star(
     lay: IntArray, ib: IntArray, fb: FloatArray, fr: FloatArray, i: int, row0: int, grav: float
 ) -> None:  # pragma: no cover
@@ -1048,7 +1054,7 @@ def _gravity_star(
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _share(
     r: FloatArray,
     o_r: int,
@@ -1122,7 +1128,7 @@ def _share(
                     out[o + 3] = a * y3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _internal(
     r: FloatArray,
     o_r: int,
@@ -1163,7 +1169,7 @@ def _internal(
                 out[o_out + 4 * i + a] = f[o_f + 4 * i + a] - out[o_out + 4 * i + a]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _lever_arms(
     lay: IntArray, fb: FloatArray, fr: FloatArray, N: int, beta: float, o_out: int
 ) -> None:  # pragma: no cover
@@ -1215,7 +1221,7 @@ def internal_part(r: FloatArray, active: MaskArray, f: FloatArray, out: FloatArr
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _regress(
     lay: IntArray,
     fb: FloatArray,
@@ -1353,7 +1359,7 @@ def regress(
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _grasp_targets(
     lay: IntArray,
     ib: IntArray,
@@ -1446,7 +1452,7 @@ def _grasp_targets(
     return g0, g1, g2, g3, dg0, dg1, dg2, dg3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def controller_advance(
     lay: IntArray,
     ib: IntArray,
@@ -1680,7 +1686,7 @@ def controller_advance(
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def pd_step(
     lay: IntArray, ib: IntArray, fb: FloatArray, fr: FloatArray
 ) -> None:  # pragma: no cover
@@ -1753,7 +1759,7 @@ def pd_step(
                 fr[lay[R_TAU, 0] + d] = 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def safe_stop_command(
     lay: IntArray, ib: IntArray, fb: FloatArray, fr: FloatArray
 ) -> None:  # pragma: no cover
