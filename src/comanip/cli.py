@@ -9,6 +9,7 @@ Commands::
     comanip plot RESULT_DIR [--formats png,pdf] [--jobs N]
     comanip compare SCENARIO [--controllers paper,zhu,fixed,oracle,pd] [--out DIR] [--set ...]
     comanip sweep STUDY_OR_FILE [--out DIR] [--workers N | --scheduler ADDRESS] [--limit N]
+                  [--jobs N] [--no-plots]
     comanip warmup [--jobs N]      compile the numba kernels once (the install step runs it)
 
 Global options (before or after the command): ``--debug`` shows tracebacks, ``--quiet`` hides the
@@ -31,7 +32,7 @@ anything but a comanip result is refused.
 
 Figures are PNG unless ``--formats`` asks for more (``png,pdf``; ``svg``), drawn by ``--jobs``
 processes (default one per core) forked once the run is in memory, while ``run`` writes the
-data files.
+data files; ``sweep`` draws its figures the same way (PNG) once the study's table is written.
 
 Only the standard library is imported at start-up; ``--help``, ``list`` and ``validate`` never
 load Pinocchio or matplotlib (except ``validate`` of a scenario with a URDF robot, whose file is
@@ -252,6 +253,7 @@ def _parser() -> _Parser:
         help="run only N runs, a seeded subset of the study (a larger N runs a superset)",
     )
     swp.add_argument("--no-plots", action="store_true", help="do not write figures")
+    swp.add_argument("--jobs", **_JOBS)
 
     schema = sub.add_parser(
         "schema", parents=[common], help="print the JSON Schema of scenario files (for editors)"
@@ -647,6 +649,7 @@ def _cmd_sweep(ctx: _Context) -> int:
     if a.limit == 0:
         raise ConfigError("--limit: expected an integer >= 1, got 0")
     workers = a.workers if a.workers is not None else (os.cpu_count() or 1)
+    jobs = _jobs(a.jobs)
     report = sweep(
         a.study,
         overrides=a.sets,
@@ -657,6 +660,7 @@ def _cmd_sweep(ctx: _Context) -> int:
         plots=not a.no_plots,
         progress=not ctx.quiet,
         progress_file=ctx.err,
+        jobs=jobs,
     )
     st = report.stats
     rate = st.n_executed / st.wall_time_s if st.n_executed and st.wall_time_s > 0 else 0.0

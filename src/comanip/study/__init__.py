@@ -9,7 +9,8 @@ distributed; :func:`sweep` does it all and writes, in the output folder::
     runs.parquet, runs.csv   one row per run (comanip.study.table)
     study.resolved.toml      the study with every default filled in (reads back to the same)
     cache/                   the finished rows (JSON files, one per batch of rows written)
-    figures/                 error quantiles against each axis, divergence maps (PNG)
+    figures/                 error quantiles against each axis, divergence maps (PNG), drawn
+                             by ``jobs`` forked processes (comanip.study.figures)
 
 Dask and pyarrow are the ``study`` extra (``pip install 'comanip[study]'``); they are imported
 only when a study runs.
@@ -115,16 +116,28 @@ def sweep(
     plots: bool = True,
     progress: bool = False,
     progress_file: TextIO | None = None,
+    jobs: int = 1,
 ) -> SweepReport:
     """Load, expand, run (what is missing) and write a study (module docstring).
 
     Every input is checked before anything runs: the study, every run's scenario, the output
     folder and the dependencies.
+
+    ``jobs`` processes draw the figures once the runs are done (1: this one; more: workers
+    forked from this one, see :func:`comanip.study.figures.plot_study`); the files are the same
+    whatever ``jobs``.
+
+    Raises
+    ------
+    ValueError
+        If ``jobs < 1``.
     """
     from comanip.results import safe_folder_name
     from comanip.study.execute import require
     from comanip.study.table import rows_to_table, write_tables
 
+    if jobs < 1:  # checked here too: not after the runs, in plot_study
+        raise ValueError(f"jobs: expected an integer >= 1, got {jobs}")
     require(dask=workers > 0 or scheduler is not None)
     plan = plan_study(source, overrides)
     runs = subset(plan, limit)
@@ -154,7 +167,9 @@ def sweep(
         axes = [(a.key, True) for a in plan.study.grid if a.key != "controller.name"]
         if plan.study.random is not None:
             axes += [(a.key, False) for a in plan.study.random.axes]
-        figures = tuple(plot_study(table, axes, plan.study.figures.metric, where / "figures"))
+        figures = tuple(
+            plot_study(table, axes, plan.study.figures.metric, where / "figures", jobs=jobs)
+        )
     statuses: dict[str, int] = {}
     for row in stats.rows:
         statuses[str(row["status"])] = statuses.get(str(row["status"]), 0) + 1
