@@ -278,6 +278,37 @@ def test_a_diverged_run_is_a_row_and_the_divergence_map_shows_it(tmp_path: Path)
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
 
 
+def test_figures_drawn_by_two_forked_jobs_are_the_files_drawn_here(tmp_path: Path) -> None:
+    from comanip.study.figures import plot_study
+
+    text = TINY.replace(
+        "[random]", '[[grid]]\nkey = "guards.max_abs"\nvalues = [1.0, 1e6]\n\n[random]'
+    )
+    report = sweep(_write(tmp_path, text), out=tmp_path / "o", plots=False)
+    table = read_parquet(tmp_path / "o" / "runs.parquet")
+    axes = [(a.key, True) for a in report.plan.study.grid] + [("noise.q", False)]
+    metric = report.plan.study.figures.metric
+    drawn = {
+        name: plot_study(table, axes, metric, tmp_path / name, jobs=jobs)
+        for name, jobs in (("here", 1), ("again", 1), ("forked", 2))
+    }
+    names = [p.name for p in drawn["here"]]
+    assert names == [
+        "quantiles_estimates.initial_factor.png",
+        "quantiles_guards.max_abs.png",
+        "quantiles_noise.q.png",
+        "divergence_estimates.initial_factor__guards.max_abs.png",
+    ]
+    for paths in drawn.values():  # the same files in the same order, to the byte
+        assert [p.name for p in paths] == names
+        assert [p.read_bytes() for p in paths] == [p.read_bytes() for p in drawn["here"]]
+    with pytest.raises(ValueError, match="jobs"):
+        plot_study(table, axes, metric, tmp_path / "none", jobs=0)
+    with pytest.raises(ValueError, match="jobs"):  # before anything runs or is written
+        sweep(_write(tmp_path, text), out=tmp_path / "refused", jobs=0)
+    assert not (tmp_path / "refused").exists()
+
+
 def test_a_run_the_controller_refuses_is_a_cached_row(tmp_path: Path) -> None:
     text = TINY.replace('controllers = ["paper", "pd"]', 'controllers = ["paper"]').replace(
         "[random]", '[[grid]]\nkey = "noise.X_o"\nvalues = [0.0, 0.05]\n\n[random]'
@@ -352,9 +383,12 @@ def test_the_cli_sweep_writes_the_study_and_list_shows_the_studies(tmp_path: Pat
         "2",
         "--set",
         "scenario.duration=0.01",
+        "--jobs",
+        "2",
     )
     assert code == 0, err
     assert "2 runs (2 completed); 0 from the cache, 2 run on serial" in text
+    assert "2 figures in" in text  # drawn by two forked processes
     assert {p.name for p in out.iterdir()} >= {
         "runs.parquet",
         "runs.csv",
@@ -373,6 +407,8 @@ def test_the_cli_sweep_writes_the_study_and_list_shows_the_studies(tmp_path: Pat
         "sweep", str(_write(tmp_path)), "--workers", "0", "--out", str(tmp_path / "other")
     )
     assert code == 2 and "--out" in err and len(err.strip().splitlines()) == 1
+    code, _, err = _cli("sweep", str(_write(tmp_path)), "--jobs", "0", "--out", str(out))
+    assert code == 2 and "--jobs" in err and len(err.strip().splitlines()) == 1
 
 
 def test_without_the_study_extra_sweep_says_what_to_install(
