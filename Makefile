@@ -32,9 +32,10 @@ chromium:
 	@command -v chromium >/dev/null 2>&1 || { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; }
 
 # One pytest worker per core (pytest-xdist), work-stealing: the closed loops on the Pinocchio and
-# MuJoCo backends dominate the suite and balance across the cores.
+# MuJoCo backends dominate the suite and balance across the cores. The 15 slowest tests are
+# listed at the end: where the suite's time goes.
 test: lint chromium
-	$(VENV)/bin/pytest -q -n auto --dist worksteal
+	$(VENV)/bin/pytest -q -n auto --dist worksteal --durations=15
 
 test-quick: lint chromium
 	$(VENV)/bin/pytest -q -n auto --dist worksteal -m "not slow"
