@@ -29,14 +29,11 @@ while the command writes the data files.
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
-import multiprocessing
 import os
-import signal
 import tempfile
-import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +42,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from comanip.forked import ForkedMap
 from comanip.results import (
     AXES,
     AXES_6D,
@@ -707,69 +705,33 @@ def _chosen(result: SimResult, names: Iterable[str] | None) -> list[str]:
     return chosen
 
 
-# The result a forked pool's workers draw from: set just before the fork, inherited by the
-# workers (copy-on-write), never pickled.
-_FORKED_RESULT: SimResult | None = None
-
-
-def _worker_init() -> None:
-    # Ctrl-C goes to the whole process group: the parent handles it (and ends the pool); a
-    # worker neither prints a traceback nor outlives it.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _draw_forked(name: str, formats: tuple[str, ...]) -> list[tuple[str, bytes]]:
-    """Worker of :class:`FigureDrawing`: figure ``name`` of the inherited result, as bytes."""
-    assert _FORKED_RESULT is not None  # set by the parent before forking
-    return _figure_bytes({**FIGURES, **EVENT_FIGURES}[name](_FORKED_RESULT), formats)
+def _draw_named(formats: tuple[str, ...], result: SimResult, name: str) -> list[tuple[str, bytes]]:
+    """Figure ``name`` of ``result`` as bytes, in each format (a task of :class:`FigureDrawing`,
+    in a forked worker or here)."""
+    return _figure_bytes({**FIGURES, **EVENT_FIGURES}[name](result), formats)
 
 
 class FigureDrawing:
     """The figures of one result being drawn, started by :func:`start_figures`.
 
     With more than one job the figures are drawn by worker processes forked from this one
-    once the result is in memory (they inherit it and matplotlib, already imported, so no
-    worker imports or reads anything), while this process goes on -- e.g. writing the data
-    files; :meth:`write` waits for them and writes the files. With one job, or where ``fork``
-    is not available, :meth:`write` draws them here. Either way each figure is drawn the same
-    way, so the files are the same whatever the number of jobs.
+    once the result is in memory (:class:`comanip.forked.ForkedMap`: they inherit it and
+    matplotlib, already imported, so no worker imports or reads anything), while this process
+    goes on -- e.g. writing the data files; :meth:`write` waits for them and writes the files.
+    With one job, or where ``fork`` is not available, :meth:`write` draws them here. Either
+    way each figure is drawn the same way, so the files are the same whatever the number of
+    jobs.
     """
 
     def __init__(
         self, result: SimResult, formats: Sequence[str], names: Sequence[str], jobs: int
     ) -> None:
-        self._result = result
-        self._formats = tuple(formats)
         self._names = list(names)
-        self._pool: Any = None
-        self._pending: dict[str, Any] = {}
-        workers = min(jobs, len(self._names))
-        if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
-            global _FORKED_RESULT
-            rank = {n: r for r, n in enumerate(_SLOWEST_FIRST)}
-            order = sorted(self._names, key=lambda n: rank.get(n, len(rank)))
-            _FORKED_RESULT = result
-            try:
-                # With "fork" the pool forks all its workers at the first submit, before it
-                # starts its manager thread: no thread of the pool is copied half-way. The
-                # other threads of this process are OpenBLAS's idle workers (which have fork
-                # handlers) and at most a finished progress bar's monitor; a worker uses
-                # neither, so Python >= 3.12's warning about threads at a fork does not apply.
-                with warnings.catch_warnings():
-                    warnings.filterwarnings(
-                        "ignore", r".*fork\(\) may lead to deadlocks", DeprecationWarning
-                    )
-                    self._pool = ProcessPoolExecutor(
-                        workers,
-                        mp_context=multiprocessing.get_context("fork"),
-                        initializer=_worker_init,
-                    )
-                    self._pending = {
-                        n: self._pool.submit(_draw_forked, n, self._formats) for n in order
-                    }
-            finally:
-                _FORKED_RESULT = None  # the workers have their copy; this process needs none
+        rank = {n: r for r, n in enumerate(_SLOWEST_FIRST)}
+        slowest = sorted(range(len(self._names)), key=lambda k: rank.get(self._names[k], len(rank)))
+        self._drawing: ForkedMap[str, list[tuple[str, bytes]]] = ForkedMap(
+            functools.partial(_draw_named, tuple(formats)), result, self._names, jobs, slowest
+        )
 
     def write(self, directory: str | os.PathLike[str]) -> list[Path]:
         """Wait for the figures and write them into ``directory/figures``; the paths, in
@@ -783,13 +745,8 @@ class FigureDrawing:
         out_dir = Path(directory) / "figures"
         try:
             written: list[Path] = []
-            for name in self._names:
-                if self._pool is not None:
-                    files = self._pending[name].result()
-                else:
-                    figure = {**FIGURES, **EVENT_FIGURES}[name](self._result)
-                    files = _figure_bytes(figure, self._formats)
-                written += _write_figure(out_dir / name, files)
+            for k, name in enumerate(self._names):
+                written += _write_figure(out_dir / name, self._drawing.result(k))
             return written
         finally:
             self.cancel()
@@ -797,9 +754,7 @@ class FigureDrawing:
     def cancel(self) -> None:
         """Stop the workers: figures not started are dropped, those being drawn finished and
         dropped (a figure takes a fraction of a second)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        self._drawing.cancel()
 
 
 def start_figures(

@@ -12,9 +12,9 @@
   other axis pooled).
 
 :func:`plot_study` draws them in ``jobs`` worker processes forked from this one once the table
-is in memory (``comanip sweep --jobs``, default one per core), the way ``comanip run`` draws
-its figures (:class:`comanip.plots.FigureDrawing`): each figure is drawn the same way whatever
-the number of jobs, so the files are byte-identical. matplotlib is imported only when figures
+is in memory (``comanip sweep --jobs``, default one per core; :class:`comanip.forked.ForkedMap`,
+which draws ``comanip run``'s figures too): each figure is drawn the same way whatever the
+number of jobs, so the files are byte-identical. matplotlib is imported only when figures
 are drawn.
 """
 
@@ -24,16 +24,15 @@ import functools
 import io
 import itertools
 import math
-import multiprocessing
 import re
-import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from comanip.forked import ForkedMap
 
 __all__ = ["QUANTILES", "plot_study"]
 
@@ -202,15 +201,10 @@ _Drawing = Callable[[_Data], tuple[str, bytes]]
 """One figure to draw: a picklable partial of ``_draw_quantiles`` / ``_draw_divergence`` that
 names the figure's axes (the data is passed, never pickled)."""
 
-# The data a forked pool's workers draw from: set just before the fork, inherited by the
-# workers (copy-on-write), never pickled.
-_FORKED_DATA: _Data | None = None
 
-
-def _draw_forked(drawing: _Drawing) -> tuple[str, bytes]:
-    """Worker of :func:`plot_study`: one figure of the inherited data, as bytes."""
-    assert _FORKED_DATA is not None  # set by the parent before forking
-    return drawing(_FORKED_DATA)
+def _draw(data: _Data, drawing: _Drawing) -> tuple[str, bytes]:
+    """A task of :class:`comanip.forked.ForkedMap`: one figure of the table's data."""
+    return drawing(data)
 
 
 def _drawings(data: _Data, axes: Sequence[tuple[str, bool]]) -> list[_Drawing]:
@@ -222,42 +216,6 @@ def _drawings(data: _Data, axes: Sequence[tuple[str, bool]]) -> list[_Drawing]:
         for a, b in itertools.combinations(grid_keys, 2)
     ]
     return out
-
-
-def _draw_all(data: _Data, drawings: Sequence[_Drawing], jobs: int) -> list[tuple[str, bytes]]:
-    """Every figure's name and bytes, in order: drawn by ``jobs`` workers forked from this
-    process (or here with one job, one figure, or no ``fork``)."""
-    from comanip.plots import _worker_init
-
-    workers = min(jobs, len(drawings))
-    if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-        return [drawing(data) for drawing in drawings]
-    global _FORKED_DATA
-    _FORKED_DATA = data
-    pool = None
-    try:
-        # With "fork" the pool forks all its workers at the first submit, before it starts
-        # its manager thread: no thread of the pool is copied half-way. The other threads of
-        # this process are idle: OpenBLAS's workers (which have fork handlers), a finished
-        # progress bar's monitor and, after a Dask study, distributed's offload thread; a
-        # worker only draws, using none of them, so Python >= 3.12's warning about threads at
-        # a fork does not apply.
-        with warnings.catch_warnings():
-            warnings.filterwarnings(
-                "ignore", r".*fork\(\) may lead to deadlocks", DeprecationWarning
-            )
-            pool = ProcessPoolExecutor(
-                workers, mp_context=multiprocessing.get_context("fork"), initializer=_worker_init
-            )
-            pending = [pool.submit(_draw_forked, drawing) for drawing in drawings]
-        _FORKED_DATA = None  # the workers have their copy; this process needs none
-        return [future.result() for future in pending]
-    finally:
-        _FORKED_DATA = None
-        if pool is not None:
-            # Also on an error or Ctrl-C (which the workers ignore): the figures not started
-            # are dropped, those being drawn finished (a fraction of a second each).
-            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def plot_study(
@@ -304,7 +262,7 @@ def plot_study(
         return []
     data = _data(table, metric)
     paths: list[Path] = []
-    for name, png in _draw_all(data, _drawings(data, axes), jobs):
+    for name, png in ForkedMap(_draw, data, _drawings(data, axes), jobs).results():
         path = directory / name
         _write_atomic(path, png)
         paths.append(path)
