@@ -345,6 +345,63 @@ def axis_metrics(t: FloatArray, e: FloatArray, last: float = 2.0) -> dict[str, f
     }
 
 
+def _columns_metrics(
+    t: FloatArray, columns: FloatArray, last: float = 2.0
+) -> list[dict[str, float | None]]:
+    """:func:`axis_metrics` of every column of ``columns`` (n, m), to the last bit, with a few
+    numpy calls for all the columns rather than a dozen per column (the metrics of a short run
+    were mostly numpy's per-call overhead on a handful of columns).
+
+    The sums of squares are taken along the rows of a C-contiguous transposed copy: numpy sums
+    each row as it sums one contiguous column on its own (the same pairwise summation; the
+    per-column ``x * x`` of :func:`_rms` is contiguous too), and a maximum is exact in any
+    order. A column whose sums or maximum are not finite, or a window without samples, goes
+    through :func:`axis_metrics`' own functions (the mask of non-finite samples)."""
+    t = np.asarray(t, dtype=float)
+    m = columns.shape[1]
+    if t.size == 0:
+        return [axis_metrics(t, columns[:, j], last) for j in range(m)]
+    window = t >= t[-1] - last - 1e-9 * max(1.0, abs(float(t[-1])))
+    rows = np.ascontiguousarray(columns.T)  # (m, n): each column a contiguous row
+    peak = np.max(np.abs(rows), axis=1)
+    mean_all = np.mean(rows * rows, axis=1)
+    tail = np.ascontiguousarray(rows[:, window])
+    mean_tail = np.mean(tail * tail, axis=1) if tail.shape[1] else None
+    out = []
+    for j in range(m):
+        col = rows[j]
+        finite_end = math.isfinite(col[-1])
+        r = float(mean_all[j])
+        rms = math.sqrt(r) if finite_end and math.isfinite(r) else _rms(col)
+        p = float(peak[j])
+        max_abs = p if math.isfinite(p) else _max_abs(col)
+        if mean_tail is not None and math.isfinite(tail[j, -1]) and math.isfinite(mean_tail[j]):
+            rms_tail = math.sqrt(float(mean_tail[j]))
+        else:
+            rms_tail = _rms(tail[j])
+        out.append(
+            {
+                "rms": _finite_or_none(rms),
+                "max_abs": _finite_or_none(max_abs),
+                "final_abs": _finite_or_none(abs(float(col[-1]))),
+                "rms_last_2s": _finite_or_none(rms_tail),
+            }
+        )
+    return out
+
+
+def _column_peaks(x: FloatArray) -> list[float | None]:
+    """:func:`_max_abs` of every column of ``x`` (n, m), to the last bit (a maximum is exact
+    in any order; a column whose maximum is not finite is masked by :func:`_max_abs`)."""
+    if x.shape[0] == 0:
+        return [_finite_or_none(_max_abs(x[:, j])) for j in range(x.shape[1])]
+    peak = np.max(np.abs(x), axis=0)
+    return [
+        _finite_or_none(float(p) if math.isfinite(p) else _max_abs(x[:, j]))
+        for j, p in enumerate(peak)
+    ]
+
+
 def _at_bounds(theta: FloatArray, lower: FloatArray, upper: FloatArray) -> int:
     scale = np.maximum(np.maximum(np.abs(lower), np.abs(upper)), 1.0)
     tol = _BOUND_TOL * scale
@@ -363,16 +420,17 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     """The metric dict of the module docstring for ``result``."""
     t, e = result.t, result.error
     axes = AXES if result.task_dim == 4 else AXES_6D
-    error: dict[str, Any] = {
-        ax: axis_metrics(t, e[:, j], 2.0) for j, ax in enumerate(axes) if j < e.shape[1]
-    }
-    error["position"] = axis_metrics(t, np.linalg.norm(e[:, :3], axis=1), 2.0)
+    names = [ax for j, ax in enumerate(axes) if j < e.shape[1]]
+    series = [e[:, : len(names)], np.linalg.norm(e[:, :3], axis=1)[:, None]]
+    names.append("position")
     if result.task_dim == 6 and e.shape[1] >= 6:
         # The angle of R_dᵀ R_o: the norm of the rotation-vector error (rx, ry, rz above).
-        error["orientation"] = axis_metrics(t, orientation_error(e), 2.0)
-    peak_tau = [
-        [_finite_or_none(_max_abs(tau[:, j])) for j in range(tau.shape[1])] for tau in result.tau
-    ]
+        series.append(orientation_error(e)[:, None])
+        names.append("orientation")
+    error: dict[str, Any] = dict(
+        zip(names, _columns_metrics(t, np.hstack(series), 2.0), strict=True)
+    )
+    peak_tau = [_column_peaks(tau) for tau in result.tau]
     n = result.n_samples
     f_int = np.linalg.norm(result.internal_wrenches.reshape(n, -1), axis=1)
     f_all = np.linalg.norm(result.grasp_wrenches.reshape(n, -1), axis=1)
