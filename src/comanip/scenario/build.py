@@ -64,6 +64,7 @@ from comanip.scenario.model import (
     RobotSpec,
     Scenario,
     TransformSpec,
+    scenario_to_dict,
 )
 from comanip.spatial import axis_angle, rot_x, rot_y, rot_z
 from comanip.trajectories import (
@@ -317,6 +318,9 @@ class BuiltScenario:
     initial_state : PlantState
         Robots assembled on the object's initial pose, velocities consistent with V_o(0) (built
         on first access, with the plant).
+    plain_scenario : dict
+        :func:`~comanip.scenario.model.scenario_to_dict` of :attr:`scenario` (what a result
+        records), made on first access unless :func:`build` was given it.
     """
 
     scenario: Scenario
@@ -329,6 +333,23 @@ class BuiltScenario:
     estimates: Any
     controller_robots: tuple[MobileManipulator, ...] | None = None
     controller_payload: Payload | None = None
+
+    @functools.cached_property
+    def plain_scenario(self) -> dict[str, Any]:
+        """The plain form of :attr:`scenario` (shared with :func:`build`'s caller when it gave
+        it: read it, never write it)."""
+        return scenario_to_dict(self.scenario)
+
+    def _cached(
+        self, key: Callable[[_CacheKeys], tuple[Any, ...] | None], make: Callable[[], _T]
+    ) -> _T:
+        """``make()``, or the entry of ``key(keys)`` in the :class:`BuildCache` :func:`build`
+        was given. The cache and this scenario's keys are an attribute :func:`build` sets, not
+        a field: a ``dataclasses.replace`` of this object (other parts, other keys) has none."""
+        ref: tuple[BuildCache, _CacheKeys] | None = self.__dict__.get("_cache_ref")
+        if ref is None:
+            return make()
+        return _cached(ref[0], key(ref[1]), make)
 
     @property
     def model_robots(self) -> tuple[MobileManipulator, ...]:
@@ -354,8 +375,15 @@ class BuiltScenario:
         X0 = _initial_pose(sc.payload)
         V0 = np.array(sc.payload.initial_velocity or (0.0,) * sc.payload.task_dim, dtype=float)
         qs = self.start_configurations
-        with _absurd("payload.initial_velocity"):
-            zs = _robot_velocities(plant, self.payload, qs, X0, V0)
+
+        def velocities() -> tuple[FloatArray, ...]:
+            with _absurd("payload.initial_velocity"):
+                out = _robot_velocities(plant, self.payload, qs, X0, V0)
+            for z in out:
+                z.setflags(write=False)  # shared by the cache's builds (the plant copies them)
+            return out
+
+        zs = self._cached(lambda k: k.velocities, velocities)
         try:
             # A robot with robots[i].attached = false stands assembled at its grasp pose, the
             # grasp open (it is driven alongside and may join with an attach event).
@@ -427,11 +455,20 @@ class BuiltScenario:
         payload = self.model_payload
         targets = grasp_poses(payload, X0)
         k = payload.task_dim
+
+        def start_poses() -> tuple[FloatArray, ...]:
+            # The controller's robots' grasp frames at the measured start: the same for every
+            # grasp offset (a study's runs differ there), kept in the cache (read-only).
+            poses = tuple(
+                grasp_pose(robot, q + bias_q, k)
+                for robot, q in zip(self.model_robots, self.start_configurations, strict=True)
+            )
+            for pose in poses:
+                pose.setflags(write=False)
+            return poses
+
         gap = 0.0
-        for i, (robot, q) in enumerate(
-            zip(self.model_robots, self.start_configurations, strict=True)
-        ):
-            pose = grasp_pose(robot, q + bias_q, k)
+        for i, pose in enumerate(self._cached(lambda keys: keys.start_poses, start_poses)):
             gap = max(gap, float(np.linalg.norm(pose[:3] - targets[i, :3])))
             if k == 4:
                 yaw = float(np.angle(np.exp(1j * (pose[3] - targets[i, 3]))))
@@ -761,6 +798,8 @@ class _CacheKeys:
     start: tuple[Any, ...] | None
     truth: tuple[Any, ...] | None
     estimates: tuple[Any, ...] | None
+    velocities: tuple[Any, ...] | None
+    start_poses: tuple[Any, ...] | None
 
     @staticmethod
     def of(sc: Scenario) -> _CacheKeys:
@@ -768,6 +807,7 @@ class _CacheKeys:
         payload = repr(sc.payload)
         pair = None if robots is None else (robots, payload)
         est = sc.estimates
+        mm = sc.mismatch
         return _CacheKeys(
             robots=None if robots is None else ("robots", robots),
             payload=("payload", payload),
@@ -778,13 +818,32 @@ class _CacheKeys:
             estimates=None
             if pair is None or est.initial_factor_range is not None
             else ("estimates", *pair, repr(est)),
+            # The start's velocities solve the true plant's grasp Jacobians (its engine and
+            # options; its payload scaled by payload_mass_factor) for V_o(0) at X_o(0) (both
+            # in [payload]) from the start configurations.
+            velocities=None
+            if pair is None
+            else ("velocities", *pair, repr(sc.plant), repr(mm.payload_mass_factor)),
+            # The controller's robots (the robots and the link and wheel factors) at the start
+            # configurations plus sensors.bias_q.
+            start_poses=None
+            if pair is None
+            else (
+                "start_poses",
+                *pair,
+                repr(mm.link_length_factor),
+                repr(mm.wheel_radius_factor),
+                repr(sc.sensors.bias_q),
+            ),
         )
 
 
-_NO_KEYS = _CacheKeys(None, None, None, None, None, None)
+_NO_KEYS = _CacheKeys(None, None, None, None, None, None, None, None)
 
 
-def build(sc: Scenario, cache: BuildCache | None = None) -> BuiltScenario:
+def build(
+    sc: Scenario, cache: BuildCache | None = None, *, plain: dict[str, Any] | None = None
+) -> BuiltScenario:
     """Build a run from a resolved scenario (the plant is built on first use, see
     :class:`BuiltScenario`).
 
@@ -794,6 +853,10 @@ def build(sc: Scenario, cache: BuildCache | None = None) -> BuiltScenario:
     cache : BuildCache, optional
         Parts made for earlier scenarios with the same sections are reused (a study's runs);
         the result is the same as without it, and so is every refusal.
+    plain : dict, optional
+        ``scenario_to_dict(sc)`` when the caller has it (a study's ``Run.scenario``): the
+        built scenario's :attr:`~BuiltScenario.plain_scenario`, not made again. Shared, not
+        copied.
 
     Raises
     ------
@@ -841,6 +904,10 @@ def build(sc: Scenario, cache: BuildCache | None = None) -> BuiltScenario:
         model_robots if mismatched else None,
         model_payload if model_payload is not true_payload else None,
     )
+    if cache is not None:
+        object.__setattr__(built, "_cache_ref", (cache, keys))
+    if plain is not None:
+        object.__setattr__(built, "plain_scenario", plain)  # the cached_property's value
     # Build one controller now so that an option it refuses is a configuration error before
     # any run (and `comanip validate` reports it); the run's first make_controller() hands it
     # out rather than constructing the same controller again.

@@ -33,7 +33,6 @@ from comanip.scenario.model import (
     AttachEventSpec,
     ReleaseEventSpec,
     Scenario,
-    scenario_to_dict,
 )
 from comanip.sim import Attach, Event, PayloadChange, Release, RunSettings, StopRequest, simulate
 from comanip.spatial import GRAVITY
@@ -252,4 +251,5 @@ def run_on_plant(
         extras=_estimate_extras(built),
         fused=fused,
     )
-    return dataclasses.replace(result, scenario=scenario_to_dict(sc))
+    # (made once per built scenario, or given to build() by a study's run: its plain form)
+    return dataclasses.replace(result, scenario=built.plain_scenario)

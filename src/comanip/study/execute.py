@@ -142,7 +142,9 @@ def execute_run(run: Run, stop: StopRequest | None = None) -> dict[str, Any]:
     row.update({k: v for k, v in run.axes})
     try:
         sc = run.resolved if run.resolved is not None else parse_scenario(run.scenario)
-        built = build(sc, _build_cache())
+        # run.scenario is the plain form of sc (the expansion's scenario_to_dict of it, or what
+        # the worker parsed sc from): the result records it rather than dumping sc again.
+        built = build(sc, _build_cache(), plain=run.scenario)
         result = run_scenario(built, stop=stop, progress=False)
         metrics = result.metrics()
         row["controller"] = metrics["controller"]
