@@ -345,61 +345,70 @@ def axis_metrics(t: FloatArray, e: FloatArray, last: float = 2.0) -> dict[str, f
     }
 
 
+def _row_rms(rows: FloatArray) -> list[float]:
+    """:func:`_rms` of every row of the C-contiguous ``rows`` (m, n), to the last bit.
+
+    :func:`_rms` is the RMS of a series' finite samples (its unmasked branch is a shortcut to
+    the same value). numpy sums each row of a C-contiguous array as it sums that row alone
+    (the same pairwise summation), so when every row has the same finite samples (all of
+    them, or those before a failed run's non-finite end) one masked copy serves all rows;
+    rows that differ in which samples are finite go through :func:`_rms` one by one."""
+    m, n = rows.shape
+    if n == 0:
+        return [math.nan] * m
+    rows = np.ascontiguousarray(rows)  # (a copy only if it is not)
+    finite = np.isfinite(rows)
+    mask = finite[0]
+    if not bool((finite == mask).all()):
+        return [_rms(row) for row in rows]
+    # (a boolean index along the rows gives a Fortran-ordered copy: made C-contiguous)
+    kept = rows if bool(mask.all()) else np.ascontiguousarray(rows[:, mask])
+    if kept.shape[1] == 0:
+        return [math.nan] * m
+    return [math.sqrt(float(v)) for v in np.mean(kept * kept, axis=1)]
+
+
+def _row_peaks(rows: FloatArray) -> list[float]:
+    """:func:`_max_abs` of every row of ``rows`` (m, n), to the last bit: the maximum of the
+    finite ``|x|`` (a maximum is exact in any order), NaN for a row without any."""
+    m, n = rows.shape
+    if n == 0:
+        return [math.nan] * m
+    a = np.abs(rows)
+    peak = np.max(np.where(np.isfinite(a), a, -np.inf), axis=1)
+    return [float(p) if p >= 0.0 else math.nan for p in peak]
+
+
 def _columns_metrics(
     t: FloatArray, columns: FloatArray, last: float = 2.0
 ) -> list[dict[str, float | None]]:
     """:func:`axis_metrics` of every column of ``columns`` (n, m), to the last bit, with a few
     numpy calls for all the columns rather than a dozen per column (the metrics of a short run
-    were mostly numpy's per-call overhead on a handful of columns).
-
-    The sums of squares are taken along the rows of a C-contiguous transposed copy: numpy sums
-    each row as it sums one contiguous column on its own (the same pairwise summation; the
-    per-column ``x * x`` of :func:`_rms` is contiguous too), and a maximum is exact in any
-    order. A column whose sums or maximum are not finite, or a window without samples, goes
-    through :func:`axis_metrics`' own functions (the mask of non-finite samples)."""
+    were mostly numpy's per-call overhead on a handful of columns): :func:`_row_rms` and
+    :func:`_row_peaks` on a C-contiguous transposed copy, each column a row."""
     t = np.asarray(t, dtype=float)
     m = columns.shape[1]
     if t.size == 0:
         return [axis_metrics(t, columns[:, j], last) for j in range(m)]
     window = t >= t[-1] - last - 1e-9 * max(1.0, abs(float(t[-1])))
-    rows = np.ascontiguousarray(columns.T)  # (m, n): each column a contiguous row
-    peak = np.max(np.abs(rows), axis=1)
-    mean_all = np.mean(rows * rows, axis=1)
-    tail = np.ascontiguousarray(rows[:, window])
-    mean_tail = np.mean(tail * tail, axis=1) if tail.shape[1] else None
-    out = []
-    for j in range(m):
-        col = rows[j]
-        finite_end = math.isfinite(col[-1])
-        r = float(mean_all[j])
-        rms = math.sqrt(r) if finite_end and math.isfinite(r) else _rms(col)
-        p = float(peak[j])
-        max_abs = p if math.isfinite(p) else _max_abs(col)
-        if mean_tail is not None and math.isfinite(tail[j, -1]) and math.isfinite(mean_tail[j]):
-            rms_tail = math.sqrt(float(mean_tail[j]))
-        else:
-            rms_tail = _rms(tail[j])
-        out.append(
-            {
-                "rms": _finite_or_none(rms),
-                "max_abs": _finite_or_none(max_abs),
-                "final_abs": _finite_or_none(abs(float(col[-1]))),
-                "rms_last_2s": _finite_or_none(rms_tail),
-            }
-        )
-    return out
+    rows = np.ascontiguousarray(columns.T, dtype=float)  # (m, n): each column a row
+    rms = _row_rms(rows)
+    peak = _row_peaks(rows)
+    rms_tail = _row_rms(np.ascontiguousarray(rows[:, window]))
+    return [
+        {
+            "rms": _finite_or_none(rms[j]),
+            "max_abs": _finite_or_none(peak[j]),
+            "final_abs": _finite_or_none(abs(float(rows[j, -1]))),
+            "rms_last_2s": _finite_or_none(rms_tail[j]),
+        }
+        for j in range(m)
+    ]
 
 
 def _column_peaks(x: FloatArray) -> list[float | None]:
-    """:func:`_max_abs` of every column of ``x`` (n, m), to the last bit (a maximum is exact
-    in any order; a column whose maximum is not finite is masked by :func:`_max_abs`)."""
-    if x.shape[0] == 0:
-        return [_finite_or_none(_max_abs(x[:, j])) for j in range(x.shape[1])]
-    peak = np.max(np.abs(x), axis=0)
-    return [
-        _finite_or_none(float(p) if math.isfinite(p) else _max_abs(x[:, j]))
-        for j, p in enumerate(peak)
-    ]
+    """:func:`_max_abs` of every column of ``x`` (n, m), to the last bit (:func:`_row_peaks`)."""
+    return [_finite_or_none(p) for p in _row_peaks(np.asarray(x, dtype=float).T)]
 
 
 def _at_bounds(theta: FloatArray, lower: FloatArray, upper: FloatArray) -> int:
