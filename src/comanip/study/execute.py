@@ -73,6 +73,9 @@ the controller's reset refuses): a property of the run, cached like any other st
 # Metrics that are not scalar measures of the run (kept elsewhere in the row, or not at all).
 _NOT_METRICS = ("status", "success", "message", "wall_time_s", "controller", "scenario", "events")
 
+# The exact types flatten_metrics keeps as they are (subclasses are checked the slow way).
+_LEAF_TYPES = frozenset({float, int, bool, str, type(None)})
+
 # How many times Dask may resubmit a task that failed in its machinery (a worker lost is
 # rescheduled by the scheduler on its own, up to distributed.scheduler.allowed-failures times).
 TASK_RETRIES = 2
@@ -103,7 +106,11 @@ def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
 
     def walk(prefix: str, value: Any) -> None:
-        if isinstance(value, Mapping):
+        # The metrics are mostly plain numbers: those first (an isinstance check against the
+        # Mapping ABC costs more than the rest of a leaf's handling).
+        if type(value) in _LEAF_TYPES:
+            out[prefix] = value
+        elif isinstance(value, Mapping):
             for k, v in value.items():
                 walk(f"{prefix}.{k}" if prefix else str(k), v)
         elif isinstance(value, list | tuple):
