@@ -213,29 +213,57 @@ def _shape(value: Any) -> tuple[int, ...]:
     return value if isinstance(value, tuple) else np.shape(value)
 
 
+# The layouts _pack made, per (fields, shapes, dtype): a study's controllers have the same
+# shapes run after run, only some values differ (e.g. the grasp points a mismatch moves).
+_Layout = tuple[tuple[tuple[int, int, tuple[int, ...]], ...], int, IntArray]
+_LAYOUTS: dict[tuple[Any, ...], _Layout] = {}
+_LAYOUTS_KEPT = 64
+
+
+def _layout(fields: tuple[str, ...], shapes: tuple[tuple[int, ...], ...]) -> _Layout:
+    """Each field's (start, stop, shape) in the flat buffer, the buffer's size and the layout
+    rows ``(offset, d0, d1, d2)`` (unused dimensions 1; read-only): a function of the shapes
+    alone."""
+    slots = []
+    rows_list = []
+    offset = 0
+    for sh in shapes:
+        size = math.prod(sh)
+        slots.append((offset, offset + size, sh))
+        rows_list.append((offset, *sh, *(1,) * (3 - len(sh))))
+        offset += size
+    rows = np.array(rows_list, dtype=np.int64)
+    rows.setflags(write=False)
+    return tuple(slots), offset, rows
+
+
 def _pack(
     fields: tuple[str, ...], arrays: dict[str, Any], dtype: type
 ) -> tuple[NDArray[np.generic], dict[str, NDArray[np.generic]], IntArray]:
     """One flat buffer holding ``arrays`` (missing fields: empty), its views, layout rows
-    ``(offset, d0, d1, d2)`` (unused dimensions 1).
+    ``(offset, d0, d1, d2)`` (unused dimensions 1; read-only, shared by the buffers of the
+    same shapes).
 
     Plain Python on shapes (math.prod, one list of rows): numpy's per-call overhead on ~40
-    tiny shapes was most of a controller's set-up (pack_vdc ~1.7 ms at N = 2)."""
-    shapes = [_shape(arrays[f]) if f in arrays else (0,) for f in fields]
-    sizes = [math.prod(sh) for sh in shapes]
-    buf: NDArray[np.generic] = np.zeros(sum(sizes), dtype=dtype)
-    rows_list = []
+    tiny shapes was most of a controller's set-up (pack_vdc ~1.7 ms at N = 2). The layout is
+    kept per shapes (:func:`_layout`); the buffer is new and every value written each time."""
+    shapes = tuple(_shape(arrays[f]) if f in arrays else (0,) for f in fields)
+    key = (fields, shapes, dtype)
+    layout = _LAYOUTS.get(key)
+    if layout is None:
+        layout = _layout(fields, shapes)
+        if len(_LAYOUTS) >= _LAYOUTS_KEPT:
+            _LAYOUTS.clear()  # many controllers of other shapes: start again
+        _LAYOUTS[key] = layout
+    slots, total, rows = layout
+    buf: NDArray[np.generic] = np.zeros(total, dtype=dtype)
     views = {}
-    offset = 0
-    for f, sh, size in zip(fields, shapes, sizes, strict=True):
-        view = buf[offset : offset + size].reshape(sh)
+    for f, (start, stop, sh) in zip(fields, slots, strict=True):
+        view = buf[start:stop].reshape(sh)
         value = arrays.get(f)
         if value is not None and not isinstance(value, tuple):
             view[...] = value
         views[f] = view
-        rows_list.append((offset, *sh, *(1,) * (3 - len(sh))))
-        offset += size
-    rows = np.array(rows_list, dtype=np.int64)
     return buf, views, rows
 
 
