@@ -91,6 +91,31 @@ def test_axis_metrics_short_run_and_non_finite() -> None:
     assert axis_metrics(np.array([]), np.array([]))["rms"] is None
 
 
+@pytest.mark.parametrize("n", [0, 1, 7, 300, 9001])
+def test_the_metrics_of_all_columns_at_once_are_axis_metrics_to_the_last_bit(n: int) -> None:
+    """compute_metrics takes every error axis and torque at once (results._columns_metrics,
+    results._column_peaks): the same floats as axis_metrics and _max_abs column by column, for
+    finite series, a failed run's non-finite end, and scattered or whole-column NaN and inf."""
+    from comanip.results import _column_peaks, _columns_metrics, _max_abs
+
+    rng = np.random.default_rng(n)
+    t = 0.001 * np.arange(n)
+    base = rng.standard_normal((n, 5)) * np.array([1e-6, 1e-3, 1.0, 1e3, 1e150])
+    cases = [base.copy() for _ in range(5)]
+    if n:
+        cases[1][2 * n // 3 :] = np.nan  # a diverged run: every column ends non-finite
+        cases[2][n // 2 :, 1] = np.inf  # one column ends non-finite
+        cases[3][rng.integers(0, n, 4), rng.integers(0, 5, 4)] = np.nan
+        cases[4][:, 0] = np.nan  # a column without any finite sample
+    for e in cases:
+        got = _columns_metrics(t, e, 2.0)
+        peaks = _column_peaks(e)
+        for j in range(e.shape[1]):
+            assert got[j] == axis_metrics(t, e[:, j], 2.0)
+            ref = _max_abs(e[:, j])
+            assert peaks[j] == (ref if math.isfinite(ref) else None)
+
+
 def test_tracking_error_wraps_yaw() -> None:
     X_d = np.array([[0.0, 0.0, 0.0, np.pi - 0.01]])
     X_o = np.array([[0.0, 0.0, 0.0, -np.pi + 0.01]])

@@ -8,6 +8,7 @@ the test of 24 of them (about 5 s on a quiet machine) is marked slow."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from comanip.errors import ConfigError
-from comanip.scenario import apply_overrides, build, parse_scenario, read_raw
+from comanip.scenario import apply_overrides, build, parse_scenario, read_raw, scenario_to_dict
 from comanip.scenario.build import BuildCache
 from comanip.study import RunCache, plan_study
 from comanip.study import execute as study_execute
@@ -81,7 +82,9 @@ def test_a_cached_build_equals_a_fresh_one_and_shares_only_immutable_parts() -> 
     misses = cache.misses
     sc = _scenario("estimates.initial_factor=2.0", "mismatch.grasp_offset=0.004")
     cached, fresh = build(sc, cache), build(sc)
-    assert cache.hits >= 5 and cache.misses == misses  # robots ... estimates: all reused
+    # robots ... estimates: all reused; the controller's start grasp frames are new (the first
+    # build, without a mismatch, had no start gap to measure)
+    assert cache.hits >= 5 and cache.misses == misses + 1
     assert cached.robots is first.robots and cached.truth is first.truth
     assert [r.name for r in cached.robots] == [r.name for r in fresh.robots]
     assert _same_arrays(cached.truth.theta_object, fresh.truth.theta_object)
@@ -111,6 +114,39 @@ def test_a_cached_build_equals_a_fresh_one_and_shares_only_immutable_parts() -> 
     other = build(_scenario("estimates.initial_factor=0.5"), cache)
     assert other.robots is first.robots
     assert not _same_arrays(other.controller_options["estimates"][0].theta0, obj_c.theta0)
+
+
+def test_the_start_velocities_and_grasp_frames_are_shared_per_plant_and_mismatch() -> None:
+    cache = BuildCache()
+    sc = _scenario("mismatch.grasp_offset=0.004", "sensors.bias_q=1e-4")
+    first = build(sc, cache)
+    state = first.initial_state
+    gap = first._start_gap
+    keys = {key[0] for key in cache._entries}
+    assert {"velocities", "start_poses"} <= keys
+    misses = cache.misses
+    again, fresh = build(sc, cache), build(sc)
+    hits = cache.hits
+    zeta = again.initial_state.zeta
+    assert cache.hits == hits + 1 and cache.misses == misses  # both made by the first build
+    assert again._start_gap == fresh._start_gap == gap > 0.0
+    for a, b, c in zip(zeta, fresh.initial_state.zeta, state.zeta, strict=True):
+        assert _same_arrays(a, b) and _same_arrays(a, c)
+    # Another engine, another bias: made again (not the first build's).
+    misses = cache.misses
+    other = build(_scenario("mismatch.grasp_offset=0.004", "plant.engine='pinocchio'"), cache)
+    _ = other.initial_state, other._start_gap
+    assert cache.misses == misses + 2
+    # A replaced built scenario does not take the build's cache along.
+    assert "_cache_ref" not in dataclasses.replace(first).__dict__
+
+
+def test_a_study_run_records_the_plain_scenario_it_was_given() -> None:
+    sc = _scenario()
+    plain = scenario_to_dict(sc)
+    given = build(sc, BuildCache(), plain=plain)
+    assert given.plain_scenario is plain
+    assert build(sc).plain_scenario == plain
 
 
 def test_a_refused_scenario_is_refused_every_time_and_never_cached() -> None:

@@ -740,7 +740,11 @@ class BuildCache:
     """What :func:`build` made for earlier scenarios, reused for a scenario whose sections
     they depend on are the same (a study's runs differ in a few keys; their robots, payload,
     start assembly, trajectory, true parameters and, per estimate factor, estimates are the
-    same).
+    same). The built scenario keeps the cache for what it makes on first use: the start's
+    velocities (:attr:`BuiltScenario.initial_state`; keyed on the robots, the payload, the
+    ``[plant]`` section and ``mismatch.payload_mass_factor``) and the controller's robots'
+    grasp frames at the start (:attr:`BuiltScenario._start_gap`; keyed on the robots, the
+    payload, the mismatch's link and wheel factors and ``sensors.bias_q``), both read-only.
 
     Each entry is a pure function of the sections named in its key (their ``repr``, which
     shows every field: frozen pydantic models of plain values), and holds immutable objects
