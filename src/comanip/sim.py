@@ -493,8 +493,12 @@ def simulate(
     pending = sorted(events, key=lambda e: e.time)
     ctx = RunContext(plant, initial_state, supervisor)
     ctx.residual_allowance = np.zeros(N)
-    reconfigurable = isinstance(controller, ReconfigurableController)
     open_at_start = [i for i, a in enumerate(initial_state.attached) if not a]
+    # Asked only when used (a grasp open at the start, an event's notification): checking a
+    # runtime Protocol costs ~40 us, a sizeable part of a run that diverges at once.
+    reconfigurable = bool(open_at_start or pending) and isinstance(
+        controller, ReconfigurableController
+    )
     # The attachment mask is recorded only where it can change (no cost for the others).
     track_attached = bool(pending) or bool(open_at_start)
     if any(isinstance(e, Release) for e in pending) and supervisor is None:
