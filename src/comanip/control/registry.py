@@ -203,16 +203,45 @@ def _plain(value: Any) -> Any:
     return value
 
 
+# The validated options of the last tables (_typed): a study builds the same few controllers
+# run after run, and the validation is a fair part of building one.
+_TYPED: dict[str, ControllerOptions] = {}
+_TYPED_KEPT = 64
+
+
 def _typed(name: str, opts: Mapping[str, Any]) -> ControllerOptions:
     """The table's options validated by the controller's options model (types, ranges and the
-    shapes that need no robots); a refusal names ``controller.<key>``."""
+    shapes that need no robots); a refusal names ``controller.<key>``.
+
+    The model is frozen and validating is a pure function of the plain table, so the model of
+    a table of plain values (numbers but NaN, strings, lists: their ``repr`` tells 1 from 1.0
+    and 0.0 from -0.0) is kept, keyed on the table's ``repr``; a refusal is not kept."""
     model = CONTROLLER_OPTION_MODELS[name]
     raw = {"name": name, **{k: _plain(v) for k, v in opts.items() if k in model.model_fields}}
     raw = {k: v for k, v in raw.items() if v is not None}
+    key = repr(raw) if all(_plain_leaves(v) for v in raw.values()) else None
+    typed = None if key is None else _TYPED.get(key)
+    if typed is not None and type(typed) is model:
+        return typed
     try:
-        return model.model_validate(raw)
+        typed = model.model_validate(raw)
     except ValidationError as exc:
         raise config_error(exc, raw, model, "controller") from None
+    if key is not None:
+        if len(_TYPED) >= _TYPED_KEPT:
+            _TYPED.clear()
+        _TYPED[key] = typed
+    return typed
+
+
+def _plain_leaves(value: Any) -> bool:
+    """Whether ``value`` is a bool, int, str, float other than NaN, or a list of those (what
+    ``repr`` writes out in full, one way)."""
+    if type(value) is list:
+        return all(_plain_leaves(v) for v in value)
+    if type(value) is float:
+        return value == value  # not NaN
+    return type(value) in (bool, int, str)
 
 
 def _number(opts: Mapping[str, Any], key: str, name: str) -> float:
