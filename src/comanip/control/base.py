@@ -120,6 +120,10 @@ class BodyEstimate:
 
     def rho_vector(self) -> FloatArray:
         """ρ as a (13,) array."""
+        # (np.full and a copy: the values broadcast_to(...).copy() gives, at a third of its
+        # cost, seven times per controller)
+        if isinstance(self.rho, float):
+            return np.full(N_PARAMETERS, self.rho)
         return np.broadcast_to(np.asarray(self.rho, dtype=float), (N_PARAMETERS,)).copy()
 
     def with_rho(self, rho: float | ArrayLike) -> BodyEstimate:
