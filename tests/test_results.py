@@ -93,10 +93,10 @@ def test_axis_metrics_short_run_and_non_finite() -> None:
 
 @pytest.mark.parametrize("n", [0, 1, 7, 300, 9001])
 def test_the_metrics_of_all_columns_at_once_are_axis_metrics_to_the_last_bit(n: int) -> None:
-    """compute_metrics takes every error axis and torque at once (results._columns_metrics,
+    """compute_metrics takes every error axis and torque at once (results._rows_metrics,
     results._column_peaks): the same floats as axis_metrics and _max_abs column by column, for
     finite series, a failed run's non-finite end, and scattered or whole-column NaN and inf."""
-    from comanip.results import _column_peaks, _columns_metrics, _max_abs
+    from comanip.results import _column_peaks, _max_abs, _rows_metrics
 
     rng = np.random.default_rng(n)
     t = 0.001 * np.arange(n)
@@ -108,7 +108,7 @@ def test_the_metrics_of_all_columns_at_once_are_axis_metrics_to_the_last_bit(n: 
         cases[3][rng.integers(0, n, 4), rng.integers(0, 5, 4)] = np.nan
         cases[4][:, 0] = np.nan  # a column without any finite sample
     for e in cases:
-        got = _columns_metrics(t, e, 2.0)
+        got = _rows_metrics(t, e.T, 2.0)
         peaks = _column_peaks(e)
         for j in range(e.shape[1]):
             assert got[j] == axis_metrics(t, e[:, j], 2.0)

@@ -346,17 +346,22 @@ def axis_metrics(t: FloatArray, e: FloatArray, last: float = 2.0) -> dict[str, f
 
 
 def _row_rms(rows: FloatArray) -> list[float]:
-    """:func:`_rms` of every row of the C-contiguous ``rows`` (m, n), to the last bit.
+    """:func:`_rms` of every row of ``rows`` (m, n), to the last bit.
 
     :func:`_rms` is the RMS of a series' finite samples (its unmasked branch is a shortcut to
     the same value). numpy sums each row of a C-contiguous array as it sums that row alone
-    (the same pairwise summation), so when every row has the same finite samples (all of
-    them, or those before a failed run's non-finite end) one masked copy serves all rows;
-    rows that differ in which samples are finite go through :func:`_rms` one by one."""
+    (the same pairwise summation): first, as :func:`_rms` does, without a mask (a finite mean
+    of x² means every x was finite); else, when every row has the same finite samples (those
+    before a failed run's non-finite end), one masked copy serves all rows; rows that differ
+    in which samples are finite go through :func:`_rms` one by one."""
     m, n = rows.shape
     if n == 0:
         return [math.nan] * m
     rows = np.ascontiguousarray(rows)  # (a copy only if it is not)
+    if bool(np.isfinite(rows[:, -1]).all()):
+        mean = np.mean(rows * rows, axis=1)
+        if bool(np.isfinite(mean).all()):
+            return [math.sqrt(float(v)) for v in mean]
     finite = np.isfinite(rows)
     mask = finite[0]
     if not bool((finite == mask).all()):
@@ -370,31 +375,39 @@ def _row_rms(rows: FloatArray) -> list[float]:
 
 def _row_peaks(rows: FloatArray) -> list[float]:
     """:func:`_max_abs` of every row of ``rows`` (m, n), to the last bit: the maximum of the
-    finite ``|x|`` (a maximum is exact in any order), NaN for a row without any."""
+    finite ``|x|`` (a maximum is exact in any order; a finite one means nothing was NaN or
+    inf, so the mask is made only otherwise), NaN for a row without any."""
     m, n = rows.shape
     if n == 0:
         return [math.nan] * m
     a = np.abs(rows)
-    peak = np.max(np.where(np.isfinite(a), a, -np.inf), axis=1)
+    peak = np.max(a, axis=1)
+    if not bool(np.isfinite(peak).all()):
+        peak = np.max(np.where(np.isfinite(a), a, -np.inf), axis=1)
     return [float(p) if p >= 0.0 else math.nan for p in peak]
 
 
-def _columns_metrics(
-    t: FloatArray, columns: FloatArray, last: float = 2.0
+def _rows_metrics(
+    t: FloatArray, rows: FloatArray, last: float = 2.0
 ) -> list[dict[str, float | None]]:
-    """:func:`axis_metrics` of every column of ``columns`` (n, m), to the last bit, with a few
-    numpy calls for all the columns rather than a dozen per column (the metrics of a short run
-    were mostly numpy's per-call overhead on a handful of columns): :func:`_row_rms` and
-    :func:`_row_peaks` on a C-contiguous transposed copy, each column a row."""
+    """:func:`axis_metrics` of every row of ``rows`` (m, n: a series per row), to the last bit,
+    with a few numpy calls for all the series rather than a dozen per series (the metrics of a
+    short run were mostly numpy's per-call overhead on a handful of series):
+    :func:`_row_rms` and :func:`_row_peaks`."""
     t = np.asarray(t, dtype=float)
-    m = columns.shape[1]
+    m = rows.shape[0]
     if t.size == 0:
-        return [axis_metrics(t, columns[:, j], last) for j in range(m)]
+        return [axis_metrics(t, rows[j], last) for j in range(m)]
+    rows = np.ascontiguousarray(rows, dtype=float)
     window = t >= t[-1] - last - 1e-9 * max(1.0, abs(float(t[-1])))
-    rows = np.ascontiguousarray(columns.T, dtype=float)  # (m, n): each column a row
+    inside = np.flatnonzero(window)
+    if inside.size and int(inside[-1]) - int(inside[0]) + 1 == inside.size:
+        tail = rows[:, int(inside[0]) : int(inside[-1]) + 1]  # the usual final window
+    else:
+        tail = rows[:, window]
     rms = _row_rms(rows)
     peak = _row_peaks(rows)
-    rms_tail = _row_rms(np.ascontiguousarray(rows[:, window]))
+    rms_tail = _row_rms(np.ascontiguousarray(tail))
     return [
         {
             "rms": _finite_or_none(rms[j]),
@@ -408,7 +421,9 @@ def _columns_metrics(
 
 def _column_peaks(x: FloatArray) -> list[float | None]:
     """:func:`_max_abs` of every column of ``x`` (n, m), to the last bit (:func:`_row_peaks`)."""
-    return [_finite_or_none(p) for p in _row_peaks(np.asarray(x, dtype=float).T)]
+    # (each column a contiguous row: a maximum along a strided axis is many short loops)
+    rows = np.ascontiguousarray(np.asarray(x, dtype=float).T)
+    return [_finite_or_none(p) for p in _row_peaks(rows)]
 
 
 def _at_bounds(theta: FloatArray, lower: FloatArray, upper: FloatArray) -> int:
@@ -430,15 +445,19 @@ def compute_metrics(result: SimResult) -> dict[str, Any]:
     t, e = result.t, result.error
     axes = AXES if result.task_dim == 4 else AXES_6D
     names = [ax for j, ax in enumerate(axes) if j < e.shape[1]]
-    series = [e[:, : len(names)], np.linalg.norm(e[:, :3], axis=1)[:, None]]
+    n_axes = len(names)
     names.append("position")
-    if result.task_dim == 6 and e.shape[1] >= 6:
-        # The angle of R_dᵀ R_o: the norm of the rotation-vector error (rx, ry, rz above).
-        series.append(orientation_error(e)[:, None])
+    six = result.task_dim == 6 and e.shape[1] >= 6
+    if six:
         names.append("orientation")
-    error: dict[str, Any] = dict(
-        zip(names, _columns_metrics(t, np.hstack(series), 2.0), strict=True)
-    )
+    # One series per row (the axes, the position error's norm, the orientation's angle).
+    rows = np.empty((len(names), e.shape[0]))
+    rows[:n_axes] = e[:, :n_axes].T
+    rows[n_axes] = np.linalg.norm(e[:, :3], axis=1)
+    if six:
+        # The angle of R_dᵀ R_o: the norm of the rotation-vector error (rx, ry, rz above).
+        rows[n_axes + 1] = orientation_error(e)
+    error: dict[str, Any] = dict(zip(names, _rows_metrics(t, rows, 2.0), strict=True))
     peak_tau = [_column_peaks(tau) for tau in result.tau]
     n = result.n_samples
     f_int = np.linalg.norm(result.internal_wrenches.reshape(n, -1), axis=1)
