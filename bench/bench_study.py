@@ -1,7 +1,7 @@
 """Wall time and runs per second of a study, serially and on a 2-worker Dask LocalCluster.
 
     python bench/bench_study.py [STUDY] [--limit N] [--duration S] [--workers 0,2] [--keep DIR]
-                                [--phases N] [--compare-to DIR]
+                                [--phases N] [--compare-to DIR] [--worker-overhead]
                                 [--baseline-src DIR [--rounds 2]]
 
 Each backend runs the same runs into a fresh output folder (nothing from a cache); the tables
@@ -15,7 +15,10 @@ process (CPU ms per run: on a loaded machine the figure that carries over to a q
 ``--metrics`` times the metrics of one completed 12 s run of brahmi2013 (12001 samples: what
 a completed run of the study costs after its loop). ``--compare-to DIR`` compares the last
 table with ``DIR/runs.parquet`` (e.g. the same command on another branch, ``--keep DIR``):
-identical or not, and which columns differ.
+identical or not, and which columns differ. ``--worker-overhead`` times the 12 s reference run
+(brahmi2013, ``paper``) in this process and in a 1-worker LocalCluster, with Dask's default
+worker configuration and with comanip's (``comanip.study.execute.QUIET_WORKERS``): wall time,
+the process's CPU and the task thread's CPU per run, alternating the two configurations.
 
 The script runs on older comanip versions too (without the build cache: its phase is then
 timed without it), so that the same command times both sides of a change. ``--baseline-src DIR``
@@ -151,6 +154,58 @@ def metrics_time() -> None:
     )
 
 
+def _reference_runs(n: int) -> tuple[float, float, float]:
+    """Wall, process CPU and thread CPU ms per run of ``n`` 12 s reference runs (in a worker)."""
+    from comanip.scenario import build, load_scenario
+    from comanip.scenario.run import run_scenario
+
+    sc = load_scenario("brahmi2013")
+    w0, p0, t0 = time.perf_counter(), time.process_time(), time.thread_time()
+    for _ in range(n):
+        run_scenario(build(sc), progress=False)
+    return (
+        1e3 * (time.perf_counter() - w0) / n,
+        1e3 * (time.process_time() - p0) / n,
+        1e3 * (time.thread_time() - t0) / n,
+    )
+
+
+def worker_overhead(rounds: int = 3, n: int = 5) -> None:
+    """The reference run in this process and in a 1-worker LocalCluster under Dask's default
+    worker configuration and comanip's QUIET_WORKERS (module docstring); the least of each
+    over ``rounds`` alternating clusters."""
+    import logging
+
+    import dask
+    import distributed
+
+    from comanip.study.execute import QUIET_WORKERS
+
+    _reference_runs(1)
+    best: dict[str, tuple[float, float, float]] = {"this process": _reference_runs(n)}
+    for _ in range(rounds):
+        best["this process"] = min(best["this process"], _reference_runs(n))
+        for label, config in (
+            ("worker, Dask's defaults", {}),
+            ("worker, QUIET_WORKERS", QUIET_WORKERS),
+        ):
+            with dask.config.set(config):
+                cluster = distributed.LocalCluster(
+                    n_workers=1, threads_per_worker=1, processes=True,
+                    dashboard_address=None, silence_logs=logging.ERROR,
+                )  # fmt: skip
+            with cluster, distributed.Client(cluster, set_as_default=False) as client:
+                client.submit(_reference_runs, 1, pure=False).result()  # imports, numba caches
+                got = client.submit(_reference_runs, n, pure=False).result()
+            best[label] = min(best.get(label, got), got)
+    print(f"the 12 s reference run, least of {rounds} x {n} runs (load {os.getloadavg()[0]:.2f}):")
+    for label, (wall, cpu, thread) in best.items():
+        print(
+            f"  {label:<26} wall {wall:6.1f} ms, process CPU {cpu:6.1f} ms, task thread CPU "
+            f"{thread:6.1f} ms (wall above the thread: {wall - thread:5.1f} ms)"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", nargs="?", default=str(HERE / "studies" / "robustness_today.toml"))
@@ -163,8 +218,12 @@ def main() -> None:
     ap.add_argument("--metrics", action="store_true", help="time the metrics of a 12 s run")
     ap.add_argument("--baseline-src", default=None, help="another tree's src/ beside this one")
     ap.add_argument("--rounds", type=int, default=2, help="children per tree (baseline: +1)")
+    ap.add_argument("--worker-overhead", action="store_true", help="the run in a Dask worker")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.worker_overhead:
+        worker_overhead()
+        return
     if a.baseline_src:
         argv = sys.argv[1:]
         rest = []

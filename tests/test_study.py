@@ -470,6 +470,50 @@ def test_serial_and_a_two_worker_local_cluster_give_identical_tables(
     assert _without_timing(a).equals(_without_timing(b))  # wall_time_s is the one difference
 
 
+@pytest.mark.slow
+def test_the_local_cluster_workers_run_without_the_profiler_and_with_rare_monitors(
+    tmp_path: Path,
+) -> None:
+    import dask
+    import distributed  # noqa: F401 (it adds its defaults to dask.config)
+
+    from comanip.study.execute import QUIET_WORKERS
+
+    keys = sorted(QUIET_WORKERS)
+    seen: list[dict[str, Any]] = []
+
+    def read_config(row: dict[str, Any], client: Any) -> None:
+        if not seen:
+            seen.extend(client.run(lambda: {k: dask.config.get(k) for k in keys}).values())
+
+    here = {k: dask.config.get(k) for k in keys}
+    assert here != QUIET_WORKERS  # Dask's defaults in this process
+    plan = plan_study(_write(tmp_path))
+    run_study(plan.runs[:2], RunCache(tmp_path / "cache"), workers=1, on_row=read_config)
+    assert seen == [QUIET_WORKERS]  # what the worker process ran with
+    assert {k: dask.config.get(k) for k in keys} == here  # this process's left as it was
+
+
+@pytest.mark.slow
+def test_a_second_study_on_the_machine_starts_without_a_port_warning() -> None:
+    import socket
+    import warnings
+
+    from comanip.study.execute import _client
+
+    with socket.socket() as held:  # another study's scheduler holding Dask's default port
+        held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            held.bind(("127.0.0.1", 8787))
+            held.listen()
+        except OSError:
+            pass  # taken already: the same situation
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with _client(1, None) as (client, label):
+                assert label == "local:1" and client.submit(sum, [1, 2]).result() == 3
+
+
 def test_a_large_study_runs_a_few_runs_per_task() -> None:
     from comanip.study.execute import MAX_BATCH, batch_size
 

@@ -310,6 +310,23 @@ def _serial(missing: Sequence[Run]) -> Iterator[dict[str, Any]]:
         yield row
 
 
+QUIET_WORKERS: dict[str, Any] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+"""The Dask configuration of the LocalCluster's workers: their event loop's periodic work made
+rare. A run is one long call into a compiled kernel that holds the GIL; the worker's
+statistical profiler (every 10 ms), its tick (20 ms), system monitor (0.5 s) and memory monitor
+(0.1 s) each want the GIL and then hold it while the run waits. With Dask's defaults a worker's
+wall time exceeded its task thread's CPU time by 16-39 ms per 12 s reference run (~0.2 s of
+CPU), with these by 4-8 ms (bench/bench_study.py --worker-overhead, three sittings). A study
+needs none of the profiler's samples; the monitors only report, and 1-5 s is often enough for
+the memory limits. Workers of an existing scheduler (``--scheduler``) keep their own
+configuration."""
+
+
 @contextlib.contextmanager
 def _client(workers: int, scheduler: str | None) -> Iterator[tuple[Any, str]]:
     import logging
@@ -328,13 +345,20 @@ def _client(workers: int, scheduler: str | None) -> Iterator[tuple[Any, str]]:
         finally:
             client.close()
         return
-    cluster = dist.LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,  # no fixed port: other studies may run on the same machine
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    # The worker processes take this configuration from here (the nanny sends it).
+    with dask.config.set(QUIET_WORKERS):
+        cluster = dist.LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            # No dashboard, and the scheduler's HTTP server (health checks) on a free port:
+            # without an address it tries 8787 first and warns when another study has it.
+            dashboard_address=":0",
+            scheduler_kwargs={"dashboard": False},
+            silence_logs=logging.ERROR,
+        )
     try:
         client = dist.Client(cluster, set_as_default=False)
         try:
