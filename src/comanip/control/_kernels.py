@@ -47,6 +47,7 @@ contract.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -213,17 +214,14 @@ def _shape(value: Any) -> tuple[int, ...]:
     return value if isinstance(value, tuple) else np.shape(value)
 
 
-# The layouts _pack made, per (fields, shapes, dtype): a study's controllers have the same
-# shapes run after run, only some values differ (e.g. the grasp points a mismatch moves).
 _Layout = tuple[tuple[tuple[int, int, tuple[int, ...]], ...], int, IntArray]
-_LAYOUTS: dict[tuple[Any, ...], _Layout] = {}
-_LAYOUTS_KEPT = 64
 
 
-def _layout(fields: tuple[str, ...], shapes: tuple[tuple[int, ...], ...]) -> _Layout:
+@functools.lru_cache(maxsize=64)  # a study's controllers have the same shapes run after run
+def _layout(shapes: tuple[tuple[int, ...], ...]) -> _Layout:
     """Each field's (start, stop, shape) in the flat buffer, the buffer's size and the layout
     rows ``(offset, d0, d1, d2)`` (unused dimensions 1; read-only): a function of the shapes
-    alone."""
+    alone, kept for the last 64 sets of shapes."""
     slots = []
     rows_list = []
     offset = 0
@@ -248,14 +246,7 @@ def _pack(
     tiny shapes was most of a controller's set-up (pack_vdc ~1.7 ms at N = 2). The layout is
     kept per shapes (:func:`_layout`); the buffer is new and every value written each time."""
     shapes = tuple(_shape(arrays[f]) if f in arrays else (0,) for f in fields)
-    key = (fields, shapes, dtype)
-    layout = _LAYOUTS.get(key)
-    if layout is None:
-        layout = _layout(fields, shapes)
-        if len(_LAYOUTS) >= _LAYOUTS_KEPT:
-            _LAYOUTS.clear()  # many controllers of other shapes: start again
-        _LAYOUTS[key] = layout
-    slots, total, rows = layout
+    slots, total, rows = _layout(shapes)
     buf: NDArray[np.generic] = np.zeros(total, dtype=dtype)
     views = {}
     for f, (start, stop, sh) in zip(fields, slots, strict=True):
